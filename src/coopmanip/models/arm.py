@@ -1,0 +1,390 @@
+"""One robot arm on Pinocchio: kinematics, joint- and task-space dynamics, regressors.
+
+Pinocchio's habit: an immutable :class:`ArmModel` and a scratch :class:`ArmData`,
+and stateless functions of ``(arm, data, q, v, ...)``. Frames (Drake monogram):
+``W`` world, ``B`` arm base, ``E`` end-effector. Twists are ``[linear; angular]``
+in world-aligned axes, the linear part being the velocity of the frame origin
+(Pinocchio's ``LOCAL_WORLD_ALIGNED``). Units: m, rad, s, kg, N, N m.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .robots import RobotDescription, describe_robot
+from .task import TaskSpace
+
+__all__ = [
+    "ArmModel",
+    "ArmData",
+    "load_arm",
+    "SingularConfigurationError",
+    "IKResult",
+    "TaskDynamics",
+    "ee_placement",
+    "ee_jacobian",
+    "ee_jacobian_dot",
+    "ee_twist",
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity_torque",
+    "inertial_parameters",
+    "joint_regressor",
+    "task_jacobian",
+    "task_dynamics",
+    "task_regressor",
+    "inverse_kinematics",
+    "manipulability",
+    "jacobian_condition",
+    "nullspace_projector",
+]
+
+log = logging.getLogger(__name__)
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class SingularConfigurationError(ValueError):
+    """Task-space terms asked for where the task Jacobian is (nearly) singular."""
+
+
+@dataclass(frozen=True, eq=False)
+class ArmModel:
+    """An arm placed in the world. Read-only after construction.
+
+    Attributes:
+        name: example-robot-data name, ``planar_widowx`` or a URDF path.
+        model: Pinocchio model with the base placement ``X_WB`` folded in, so
+            every placement it computes is already in the world frame.
+        ee_frame, ee_frame_id: end-effector frame ``E``.
+        X_WB: base placement in the world.
+        task: controlled task coordinates (spatial or planar).
+        max_condition: task Jacobians with a larger 2-norm condition number are
+            refused as singular by the task-space functions.
+    """
+
+    name: str
+    model: pin.Model
+    ee_frame: str
+    ee_frame_id: int
+    X_WB: pin.SE3
+    task: TaskSpace
+    description: RobotDescription
+    max_condition: float = 1e4
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def is_redundant(self) -> bool:
+        return self.nv > self.task.dim
+
+    @property
+    def position_lower(self) -> np.ndarray:
+        return np.array(self.model.lowerPositionLimit)
+
+    @property
+    def position_upper(self) -> np.ndarray:
+        return np.array(self.model.upperPositionLimit)
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """rad/s (or m/s) per joint, from the URDF."""
+        return np.array(self.model.velocityLimit)
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """N m (or N) per joint, from the URDF."""
+        return np.array(self.model.effortLimit)
+
+    def home(self) -> np.ndarray:
+        """A configuration away from singularities (IK warm start)."""
+        if self.description.home is not None and len(self.description.home) == self.nq:
+            return np.array(self.description.home, dtype=float)
+        return pin.neutral(self.model)
+
+    def create_data(self) -> "ArmData":
+        return ArmData(self.model.createData())
+
+
+@dataclass(eq=False)
+class ArmData:
+    """Scratch space for one arm. Not shared between agents or threads."""
+
+    pin_data: pin.Data
+    extra: dict = field(default_factory=dict)
+
+
+def _place_base(model: pin.Model, X_WB: pin.SE3) -> None:
+    """Fold the base placement into the joints and frames attached to the universe."""
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = X_WB * model.jointPlacements[j]
+    for f in model.frames:
+        if f.parentJoint == 0 and f.name != "universe":
+            f.placement = X_WB * f.placement
+
+
+def load_arm(
+    robot: str,
+    X_WB: pin.SE3 | None = None,
+    ee_frame: str | None = None,
+    max_condition: float = 1e4,
+) -> ArmModel:
+    """Build an arm from a shipped robot name or a URDF path, placed at ``X_WB``."""
+    desc = describe_robot(robot, ee_frame)
+    model = pin.buildModelFromUrdf(str(desc.urdf))
+    if desc.locked_joints:
+        ids = [model.getJointId(n) for n in desc.locked_joints]
+        model = pin.buildReducedModel(model, ids, pin.neutral(model))
+    if desc.armature is not None:
+        model.armature = np.array(desc.armature, dtype=float)
+    X_WB = pin.SE3.Identity() if X_WB is None else X_WB
+    _place_base(model, X_WB)
+    if not model.existFrame(desc.ee_frame):
+        raise ValueError(
+            f"ee_frame {desc.ee_frame!r} is not a frame of {robot!r}; frames: "
+            + ", ".join(f.name for f in model.frames if f.name != "universe")
+        )
+    fid = model.getFrameId(desc.ee_frame)
+    return ArmModel(desc.name, model, desc.ee_frame, fid, X_WB.copy(), desc.task, desc, max_condition)
+
+
+# --- kinematics --------------------------------------------------------------
+
+
+def ee_placement(arm: ArmModel, data: ArmData, q: np.ndarray) -> pin.SE3:
+    """``X_WE``: end-effector pose in the world."""
+    pin.framesForwardKinematics(arm.model, data.pin_data, q)
+    return data.pin_data.oMf[arm.ee_frame_id].copy()
+
+
+def ee_jacobian(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarray:
+    """``J_WE_W`` (6 x nv): geometric Jacobian, ``[pdot_E; omega_E] = J qdot`` in world axes."""
+    return pin.computeFrameJacobian(arm.model, data.pin_data, q, arm.ee_frame_id, LWA)
+
+
+def ee_jacobian_dot(arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``d/dt J_WE_W`` along ``qdot = v`` (6 x nv), world-aligned."""
+    d = data.pin_data
+    pin.computeJointJacobiansTimeVariation(arm.model, d, q, v)
+    pin.updateFramePlacements(arm.model, d)
+    return pin.getFrameJacobianTimeVariation(arm.model, d, arm.ee_frame_id, LWA)
+
+
+def ee_twist(arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``[pdot_E; omega_E]`` in world axes (m/s, rad/s)."""
+    return ee_jacobian(arm, data, q) @ v
+
+
+# --- joint-space dynamics ----------------------------------------------------
+
+
+def mass_matrix(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarray:
+    """Joint-space inertia ``M(q)`` (symmetric, armature included)."""
+    M = pin.crba(arm.model, data.pin_data, q)
+    return np.triu(M) + np.triu(M, 1).T
+
+
+def coriolis_matrix(arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Christoffel-form ``C(q, qdot)``: ``Mdot - 2C`` is skew-symmetric."""
+    return pin.computeCoriolisMatrix(arm.model, data.pin_data, q, v).copy()
+
+
+def gravity_torque(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarray:
+    """``g(q)`` (N m), with the model's gravity vector (default -9.81 z)."""
+    return pin.computeGeneralizedGravity(arm.model, data.pin_data, q).copy()
+
+
+def inertial_parameters(arm: ArmModel) -> np.ndarray:
+    """``theta``: 10 parameters per body (Pinocchio order, about the joint frame),
+    then one armature (reflected rotor inertia) per degree of freedom."""
+    m = arm.model
+    body = [m.inertias[j].toDynamicParameters() for j in range(1, m.njoints)]
+    return np.concatenate(body + [np.array(m.armature)])
+
+
+def joint_regressor(
+    arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray, v_r: np.ndarray, a_r: np.ndarray
+) -> np.ndarray:
+    """Slotine-Li regressor ``Y`` with ``Y theta = M a_r + C(q, v) v_r + g``.
+
+    Polarization of Pinocchio's RNEA regressor (NOTES.md item 5): the
+    Christoffel term is the symmetric bilinear form of ``v -> C(q, v) v``, so
+    ``C(q, v) v_r = 1/4 [c(v + v_r) - c(v - v_r)]``; gravity cancels in the
+    difference. Armature columns are ``diag(a_r)``, which Pinocchio's
+    regressor leaves out.
+    """
+    m, d = arm.model, data.pin_data
+    zero = np.zeros(arm.nv)
+    Y_a = pin.computeJointTorqueRegressor(m, d, q, zero, a_r).copy()
+    Y_p = pin.computeJointTorqueRegressor(m, d, q, v + v_r, zero).copy()
+    Y_m = pin.computeJointTorqueRegressor(m, d, q, v - v_r, zero)
+    Y = Y_a + 0.25 * (Y_p - Y_m)
+    return np.hstack((Y, np.diag(a_r)))
+
+
+# --- task space --------------------------------------------------------------
+
+
+def task_jacobian(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarray:
+    """``P J_WE_W`` (k x nv) with the arm's task selection ``P``."""
+    return arm.task.rows_of(ee_jacobian(arm, data, q))
+
+
+def jacobian_condition(arm: ArmModel, data: ArmData, q: np.ndarray) -> float:
+    """2-norm condition number of the task Jacobian (inf when rank-deficient)."""
+    s = np.linalg.svd(task_jacobian(arm, data, q), compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+def manipulability(arm: ArmModel, data: ArmData, q: np.ndarray) -> float:
+    """Yoshikawa's ``sqrt(det(J J^T))`` of the task Jacobian."""
+    J = task_jacobian(arm, data, q)
+    return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
+
+def nullspace_projector(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarray:
+    """``I - J^+ J`` (nv x nv): joint motions that leave the task twist unchanged.
+
+    Torques ``(I - J^T J^{+T}) tau_0`` = ``N^T tau_0`` do no work on the task.
+    """
+    J = task_jacobian(arm, data, q)
+    return np.eye(arm.nv) - np.linalg.pinv(J) @ J
+
+
+def _check_square(arm: ArmModel, J: np.ndarray) -> None:
+    if J.shape[0] != J.shape[1]:
+        raise SingularConfigurationError(
+            f"{arm.name}: task-space terms need as many joints ({arm.nv}) as task coordinates "
+            f"({arm.task.dim}); use the joint-space terms and nullspace_projector for redundant arms"
+        )
+    s = np.linalg.svd(J, compute_uv=False)
+    cond = s[0] / s[-1] if s[-1] > 0 else np.inf
+    if not cond < arm.max_condition:
+        raise SingularConfigurationError(
+            f"{arm.name}: task Jacobian condition number {cond:.3g} exceeds {arm.max_condition:.3g} "
+            "(kinematic singularity); move the arm base or the grasp away from it"
+        )
+
+
+@dataclass(frozen=True)
+class TaskDynamics:
+    """Task-space terms ``M_i vdot + C_i v + g_i = u_i`` of a square (non-redundant) arm.
+
+    ``J``, ``Jdot`` are the task Jacobian and its time derivative; ``M``, ``C``,
+    ``g`` satisfy ``Mdot - 2C`` skew, with ``C = J^-T (C_q - M_q J^-1 Jdot) J^-1``.
+    """
+
+    J: np.ndarray
+    Jdot: np.ndarray
+    J_inv: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    g: np.ndarray
+
+
+def task_dynamics(arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray) -> TaskDynamics:
+    """Task-space ``M_i, C_i, g_i`` at ``(q, v)``; refuses singular or redundant arms."""
+    J = task_jacobian(arm, data, q)
+    _check_square(arm, J)
+    Jd = arm.task.rows_of(ee_jacobian_dot(arm, data, q, v))
+    Ji = np.linalg.inv(J)
+    Mq = mass_matrix(arm, data, q)
+    Cq = coriolis_matrix(arm, data, q, v)
+    gq = gravity_torque(arm, data, q)
+    M = Ji.T @ Mq @ Ji
+    C = Ji.T @ (Cq - Mq @ Ji @ Jd) @ Ji
+    return TaskDynamics(J, Jd, Ji, 0.5 * (M + M.T), C, Ji.T @ gq)
+
+
+def task_regressor(
+    arm: ArmModel,
+    data: ArmData,
+    q: np.ndarray,
+    v: np.ndarray,
+    v_r: np.ndarray,
+    a_r: np.ndarray,
+) -> np.ndarray:
+    """Task-space Slotine-Li regressor ``Y_i`` (k x p): ``Y_i theta = M_i a_r + C_i v_r + g_i``.
+
+    ``v_r``, ``a_r`` are task-space reference twist and its derivative;
+    ``Y_i = J^-T Y_SL(q, v, qdot_r, qddot_r)`` with ``qdot_r = J^-1 v_r`` and
+    ``qddot_r = J^-1 (a_r - Jdot qdot_r)`` (NOTES.md item 5).
+    """
+    J = task_jacobian(arm, data, q)
+    _check_square(arm, J)
+    Jd = arm.task.rows_of(ee_jacobian_dot(arm, data, q, v))
+    Ji = np.linalg.inv(J)
+    qd_r = Ji @ v_r
+    qdd_r = Ji @ (a_r - Jd @ qd_r)
+    return Ji.T @ joint_regressor(arm, data, q, v, qd_r, qdd_r)
+
+
+# --- inverse kinematics ------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of :func:`inverse_kinematics`.
+
+    ``error`` is the norm of the remaining task error (m and rad mixed, task
+    coordinates only); ``success`` means ``error < tol`` within the joint limits.
+    """
+
+    q: np.ndarray
+    success: bool
+    error: float
+    iterations: int
+    message: str = ""
+
+
+def _pose_error_W(X_WE: pin.SE3, X_target: pin.SE3) -> np.ndarray:
+    """``[p_target - p; log3(R_target R^T)]`` in world axes."""
+    ep = X_target.translation - X_WE.translation
+    er = pin.log3(X_target.rotation @ X_WE.rotation.T)
+    return np.concatenate((ep, er))
+
+
+def inverse_kinematics(
+    arm: ArmModel,
+    data: ArmData,
+    X_target: pin.SE3,
+    q0: np.ndarray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 200,
+    damping: float = 1e-6,
+) -> IKResult:
+    """Damped least-squares Newton iteration on SE(3) for ``X_WE = X_target``.
+
+    Only the task coordinates are matched (for a planar arm: x, z and pitch).
+    Warm-started at ``q0`` (default: the robot's home). Steps are taken with
+    ``pin.integrate`` and clipped to the URDF joint limits.
+    """
+    q = arm.home() if q0 is None else np.array(q0, dtype=float)
+    lo, hi = arm.position_lower, arm.position_upper
+    bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    P = arm.task.P
+    err = np.inf
+    for it in range(1, max_iter + 1):
+        X = ee_placement(arm, data, q)
+        e = P @ _pose_error_W(X, X_target)
+        err = float(np.linalg.norm(e))
+        if err < tol:
+            return IKResult(q, True, err, it)
+        J = task_jacobian(arm, data, q)
+        dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(J.shape[0]), e)
+        step = np.linalg.norm(dq)
+        if step > 0.5:
+            dq *= 0.5 / step
+        q = pin.integrate(arm.model, q, dq)
+        q[bounded] = np.clip(q[bounded], lo[bounded], hi[bounded])
+    return IKResult(q, False, err, max_iter, f"IK did not converge: task error {err:.3g} after {max_iter} iterations")

@@ -1,0 +1,223 @@
+"""Rigid grasps, the grasp matrix and load distributions.
+
+Frames: ``E_i`` end-effector of agent i, ``O`` object centre of mass, ``W``
+world. A grasp is the constant pose ``X_EO`` (object in end-effector). The
+paper's ``p_{O/E_i} = p_O - p_{E_i}`` is written ``p_EO_W`` here (monogram:
+position of O measured from E, world axes); the agent-independent offline
+offset is ``p_EO_O = R_WO^T p_EO_W``. Twists/wrenches are ``[linear; angular]``.
+
+    v_i = J_Oi v_O,   J_Oi = [[I3, S(p_EO_W)], [0, I3]],   G = [J_O1; ...; J_ON]
+
+Load distribution ``u = G_M^+ f_O`` with blocks ``J_Mi`` (Erhart and Hirche,
+2015), with NOTES.md erratum 1 applied (top-right block
+``m*_i S(p_EO_W) [J*_O]^-1``) and the condition of erratum 2
+(``sum_i m*_i p_EO = 0``) enforced. Then ``G^T G_M^+ = I6``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ..conventions import skew
+
+__all__ = [
+    "Grasp",
+    "CentroidConditionError",
+    "LoadDistribution",
+    "object_pose_from_ee",
+    "object_twist_from_ee",
+    "grasp_jacobian",
+    "grasp_jacobian_dot",
+    "grasp_matrix",
+    "check_centroid_condition",
+    "centroid_weights",
+    "distribution_blocks",
+    "distribution_matrix",
+    "internal_wrench_projector",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class Grasp:
+    """A rigid grasp: ``X_EO``, the object frame in the end-effector frame (constant)."""
+
+    X_EO: pin.SE3
+
+    @property
+    def X_OE(self) -> pin.SE3:
+        return self.X_EO.inverse()
+
+    @property
+    def p_EO_O(self) -> np.ndarray:
+        """Position of O from E in object axes (offline data shared with every agent), m."""
+        return -np.array(self.X_OE.translation)
+
+    @staticmethod
+    def from_object_point(p_OE_O: np.ndarray, R_OE: np.ndarray) -> "Grasp":
+        """Grasp from the end-effector pose in the object frame (point on the object, m)."""
+        return Grasp(pin.SE3(np.asarray(R_OE, dtype=float), np.asarray(p_OE_O, dtype=float)).inverse())
+
+
+class CentroidConditionError(ValueError):
+    """The object's centre of mass is not the m*-weighted centroid of the grasp points."""
+
+
+def object_pose_from_ee(X_WE: pin.SE3, grasp: Grasp) -> pin.SE3:
+    """``X_WO = X_WE X_EO``: what one agent infers from its own forward kinematics."""
+    return X_WE * grasp.X_EO
+
+
+def object_twist_from_ee(v_E: np.ndarray, p_EO_W: np.ndarray) -> np.ndarray:
+    """``v_O = J_Oi^-1 v_E``: ``omega_O = omega_E``, ``pdot_O = pdot_E + omega x p_EO_W``."""
+    w = v_E[3:]
+    return np.concatenate((v_E[:3] + np.cross(w, p_EO_W), w))
+
+
+def grasp_jacobian(p_EO_W: np.ndarray) -> np.ndarray:
+    """``J_Oi`` (6x6): ``v_i = J_Oi v_O``."""
+    J = np.eye(6)
+    J[:3, 3:] = skew(p_EO_W)
+    return J
+
+
+def grasp_jacobian_dot(p_EO_W: np.ndarray, omega_O: np.ndarray) -> np.ndarray:
+    """``d/dt J_Oi`` for a rigid grasp: ``d/dt p_EO_W = omega_O x p_EO_W``."""
+    Jd = np.zeros((6, 6))
+    Jd[:3, 3:] = skew(np.cross(omega_O, p_EO_W))
+    return Jd
+
+
+def grasp_matrix(p_EO_W: Sequence[np.ndarray]) -> np.ndarray:
+    """``G = [J_O1; ...; J_ON]`` (6N x 6), full column rank."""
+    return np.vstack([grasp_jacobian(p) for p in p_EO_W])
+
+
+def check_centroid_condition(m_star: Sequence[float], p_EO_O: Sequence[np.ndarray], tol: float = 1e-9) -> None:
+    """Refuse grasps whose m*-weighted centroid is not the object's centre of mass.
+
+    ``sum_i m*_i p_EO_i = 0`` (NOTES.md erratum 2) is constant in object axes,
+    so checking it once on the offline offsets covers the whole run.
+    ``tol`` is in metres, on the weighted mean offset.
+    """
+    m = np.asarray(m_star, dtype=float)
+    P = np.asarray(p_EO_O, dtype=float)
+    c = (m[:, None] * P).sum(axis=0) / m.sum()
+    if np.linalg.norm(c) > tol:
+        raise CentroidConditionError(
+            "load distribution: the m*-weighted centroid of the grasp points is "
+            f"{np.array2string(-c, precision=6)} m from the object's centre of mass (must be 0): "
+            "move the grasps symmetrically about the centre of mass or choose m* with "
+            "coopmanip.models.grasp.centroid_weights"
+        )
+
+
+def centroid_weights(p_EO_O: Sequence[np.ndarray], floor: float = 1e-3) -> np.ndarray:
+    """Weights m* closest to all-ones (least squares) with ``sum m*_i p_EO_i = 0``.
+
+    Raises :class:`CentroidConditionError` when no weights above ``floor`` exist,
+    i.e. the centre of mass is not inside the convex hull of the grasp points.
+    """
+    P = np.asarray(p_EO_O, dtype=float).T  # 3 x N
+    ones = np.ones(P.shape[1])
+    m = ones - np.linalg.pinv(P) @ (P @ ones)
+    if np.linalg.norm(P @ m) > 1e-9 * max(1.0, np.abs(P).max()) or m.min() < floor:
+        raise CentroidConditionError(
+            "load distribution: no positive weights m* put the object's centre of mass at the "
+            "weighted centroid of the grasp points; grasp the object around its centre of mass"
+        )
+    return m
+
+
+Method = Literal["erhart_hirche", "moore_penrose", "equal"]
+
+
+@dataclass(frozen=True, eq=False)
+class LoadDistribution:
+    """How the object wrench is shared: ``u_i = J_Mi f_O``.
+
+    ``erhart_hirche`` (the paper's, free of internal wrenches) uses
+    ``m_star`` (N,) and ``J_star`` (N, 3, 3); ``moore_penrose`` uses
+    ``G^+ = G (G^T G)^-1``; ``equal`` gives every agent ``J_Oi^-T / N``, which
+    in general creates internal wrenches (kept as a baseline).
+    """
+
+    m_star: np.ndarray
+    J_star: np.ndarray
+    method: Method = "erhart_hirche"
+    tol: float = 1e-9
+
+    @staticmethod
+    def create(
+        m_star: Sequence[float],
+        J_star: Sequence[float] | Sequence[np.ndarray],
+        p_EO_O: Sequence[np.ndarray],
+        method: Method = "erhart_hirche",
+        tol: float = 1e-9,
+    ) -> "LoadDistribution":
+        """Validated distribution; ``J_star`` entries may be scalars (times I3)."""
+        m = np.asarray(m_star, dtype=float)
+        Js = np.array([np.eye(3) * j if np.ndim(j) == 0 else np.asarray(j, dtype=float) for j in J_star])
+        n = len(p_EO_O)
+        if m.shape != (n,) or Js.shape != (n, 3, 3):
+            raise ValueError(f"load distribution: need one m* and one J* per agent ({n} agents)")
+        if not np.all(np.isfinite(m)) or np.any(m <= 0):
+            raise ValueError("load distribution: every m* must be a positive number")
+        for i, J in enumerate(Js):
+            if not np.allclose(J, J.T) or np.linalg.eigvalsh(J)[0] <= 0:
+                raise ValueError(f"load distribution: J*[{i}] must be symmetric positive definite")
+        if method not in ("erhart_hirche", "moore_penrose", "equal"):
+            raise ValueError(f"load distribution: method {method!r} unknown; use erhart_hirche, moore_penrose or equal")
+        if method == "erhart_hirche":
+            check_centroid_condition(m, p_EO_O, tol)
+        return LoadDistribution(m, Js, method, tol)
+
+
+def _eh_common(dist: LoadDistribution, p_W: list[np.ndarray]) -> tuple[float, np.ndarray]:
+    m_O = float(dist.m_star.sum())
+    J_O = dist.J_star.sum(axis=0)
+    for mi, p in zip(dist.m_star, p_W):
+        S = skew(p)
+        J_O = J_O - mi * S @ S
+    return m_O, np.linalg.inv(J_O)
+
+
+def distribution_blocks(dist: LoadDistribution, R_WO: np.ndarray, p_EO_O: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """``[J_M1, ..., J_MN]`` (each 6x6) at object orientation ``R_WO``.
+
+    Needs only ``R_WO`` (which every agent computes from its own kinematics)
+    and the offline offsets ``p_EO_O``, so each agent evaluates it alone.
+    """
+    p_W = [R_WO @ np.asarray(p) for p in p_EO_O]
+    if dist.method == "erhart_hirche":
+        m_O, J_O_inv = _eh_common(dist, p_W)
+        out = []
+        for mi, Ji, p in zip(dist.m_star, dist.J_star, p_W):
+            B = np.zeros((6, 6))
+            B[:3, :3] = (mi / m_O) * np.eye(3)
+            B[:3, 3:] = mi * skew(p) @ J_O_inv  # erratum 1: S(p) before [J*_O]^-1
+            B[3:, 3:] = Ji @ J_O_inv
+            out.append(B)
+        return out
+    if dist.method == "moore_penrose":
+        G = grasp_matrix(p_W)
+        Gp = G @ np.linalg.inv(G.T @ G)
+        return [Gp[6 * i : 6 * i + 6] for i in range(len(p_W))]
+    n = len(p_W)
+    return [np.linalg.inv(grasp_jacobian(p)).T / n for p in p_W]
+
+
+def distribution_matrix(dist: LoadDistribution, R_WO: np.ndarray, p_EO_O: Sequence[np.ndarray]) -> np.ndarray:
+    """``G_M^+`` (6N x 6), the stacked :func:`distribution_blocks`."""
+    return np.vstack(distribution_blocks(dist, R_WO, p_EO_O))
+
+
+def internal_wrench_projector(G: np.ndarray, G_M_plus: np.ndarray) -> np.ndarray:
+    """``I_6N - G_M^+ G^T``: maps any wrench stack to one with zero net object wrench.
+
+    ``G^T (I - G_M^+ G^T) = 0`` whenever ``G^T G_M^+ = I`` (NOTES.md item 9).
+    """
+    return np.eye(G.shape[0]) - G_M_plus @ G.T
