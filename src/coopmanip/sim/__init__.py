@@ -1,0 +1,1 @@
+"""Simulation: the constrained multibody plant, integration and the sampled-data loop."""

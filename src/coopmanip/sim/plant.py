@@ -1,0 +1,406 @@
+"""The "true world": N arms and the object as one Pinocchio model with weld constraints.
+
+One kinematic tree holds every arm (joint names prefixed ``a<i>/``) and the
+object as a free-flyer; each grasp is a 6-D rigid constraint
+(``RigidConstraintModel(CONTACT_6D)``) between the frame ``X_EO`` rigidly
+attached to end-effector ``E_i`` and the object frame ``O``. Forward dynamics
+is Pinocchio's ``constraintDynamics``; the grasp wrenches are its constraint
+forces. The plant is built from *true* parameters, which may differ from the
+nominal ones the controllers know (:class:`ArmTruth`, the true object).
+
+State: ``q`` (plant nq) and ``v`` (plant nv). Agent i's joints are
+``q[plant.q_slices[i]]``; the object is ``q[plant.object_q]`` =
+``[p_WO, quat_xyzw]`` (Pinocchio order) and ``v[plant.object_v]`` is the
+*body* twist ``[R^T pdot_O; R^T omega_O]``. Use :func:`object_pose` and
+:func:`object_twist` for world-frame values.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_factor, cho_solve
+
+from ..models.arm import ArmModel
+from ..models.chain import solve_chain_state
+from ..models.grasp import Grasp
+from ..models.object import GRAVITY_W, RigidObject
+
+__all__ = [
+    "ArmTruth",
+    "PlantModel",
+    "PlantData",
+    "PlantAcceleration",
+    "build_plant",
+    "object_pose",
+    "object_twist",
+    "consistent_state",
+    "forward_dynamics",
+    "constraint_residual",
+    "project_to_constraints",
+    "mechanical_energy",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ArmTruth:
+    """How a true arm differs from its nominal model.
+
+    ``link_mass_scale`` scales each body's mass and rotational inertia (scalar
+    or one per body, centre of mass unchanged). Joint friction torque is
+    ``-viscous * qdot - coulomb * tanh(qdot / coulomb_smoothing)`` (N m).
+    ``armature`` replaces the rotor inertias (kg m^2) when given.
+    """
+
+    link_mass_scale: float | Sequence[float] = 1.0
+    viscous_friction: float | Sequence[float] = 0.0
+    coulomb_friction: float | Sequence[float] = 0.0
+    coulomb_smoothing: float = 1e-3
+    armature: Sequence[float] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PlantModel:
+    """Immutable plant description; create scratch space with :meth:`create_data`."""
+
+    model: pin.Model
+    arms: list[ArmModel]
+    grasps: list[Grasp]
+    obj: RigidObject
+    q_slices: list[slice]
+    v_slices: list[slice]
+    object_joint: int
+    object_q: slice
+    object_v: slice
+    ee_frames: list[int]
+    constraints: list[pin.RigidConstraintModel]
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    coulomb_smoothing: np.ndarray
+    baumgarte: tuple[float, float]
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.arms)
+
+    @property
+    def planar(self) -> bool:
+        return self.arms[0].task.dim < 6
+
+    def create_data(self) -> "PlantData":
+        # Planar arms leave the out-of-plane rows of the 6-D welds redundant (the
+        # same three object coordinates held by every grasp): the constraint
+        # Jacobian is rank-deficient and needs Pinocchio's proximal iterations
+        # (mu > 0). Spatial chains are full rank and solved exactly in one pass.
+        prox = (
+            pin.ProximalSettings(1e-13, 1e-13, 1e-6, 50) if self.planar else pin.ProximalSettings(1e-12, 1e-12, 0.0, 1)
+        )
+        d = PlantData(self.model.createData(), [c.createData() for c in self.constraints], prox=prox)
+        set_active_grasps(self, d, [True] * self.n_agents)
+        return d
+
+
+@dataclass(eq=False)
+class PlantData:
+    """Scratch space of the plant, with the currently active grasp constraints."""
+
+    pin_data: pin.Data
+    constraint_data: list[pin.RigidConstraintData]
+    active: list[bool] = field(default_factory=list)
+    _cms: pin.StdVec_RigidConstraintModel | None = None
+    _cds: pin.StdVec_RigidConstraintData | None = None
+    prox: pin.ProximalSettings = field(default_factory=lambda: pin.ProximalSettings(1e-12, 1e-12, 0.0, 1))
+
+
+def set_active_grasps(plant: PlantModel, data: PlantData, active: Sequence[bool]) -> None:
+    """Choose which grasp constraints act (an agent that lets go is removed)."""
+    data.active = [bool(a) for a in active]
+    cms, cds = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+    for cm, cd, a in zip(plant.constraints, data.constraint_data, data.active):
+        if a:
+            cms.append(cm)
+            cds.append(cd)
+    data._cms, data._cds = cms, cds
+    pin.initConstraintDynamics(plant.model, data.pin_data, cms, cds)
+
+
+def _per_dof(x, n: int, what: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{what} must be finite and non-negative")
+    return arr
+
+
+def build_plant(
+    arms: Sequence[ArmModel],
+    grasps: Sequence[Grasp],
+    obj: RigidObject,
+    truths: Sequence[ArmTruth] | None = None,
+    gravity_W: np.ndarray = GRAVITY_W,
+    baumgarte: tuple[float, float] = (100.0, 20.0),
+) -> PlantModel:
+    """Assemble the plant from the arms (placed in the world), their grasps and the true object.
+
+    ``baumgarte = (Kp, Kd)`` stabilizes the constraint drift between the
+    projections of :func:`project_to_constraints` (1/s^2, 1/s).
+    """
+    if len(arms) != len(grasps):
+        raise ValueError("build_plant: one grasp per arm")
+    truths = list(truths) if truths is not None else [ArmTruth()] * len(arms)
+    model = pin.Model()
+    q_sl, v_sl, visc, coul, smooth, armature = [], [], [], [], [], []
+    for i, (arm, tr) in enumerate(zip(arms, truths)):
+        m = pin.Model(arm.model)
+        nb = m.njoints - 1
+        scale = np.broadcast_to(np.asarray(tr.link_mass_scale, dtype=float), (nb,))
+        if np.any(scale <= 0):
+            raise ValueError(f"agent {i}: link_mass_scale must be positive")
+        for j in range(1, m.njoints):
+            I = m.inertias[j]
+            m.inertias[j] = pin.Inertia(I.mass * scale[j - 1], I.lever, I.inertia * scale[j - 1])
+        for j in range(1, m.njoints):
+            m.names[j] = f"a{i}/{m.names[j]}"
+        for k in range(len(m.frames)):
+            m.frames[k].name = f"a{i}/{m.frames[k].name}"
+        q0, v0 = model.nq, model.nv
+        model = pin.appendModel(model, m, 0, pin.SE3.Identity())
+        q_sl.append(slice(q0, q0 + arm.nq))
+        v_sl.append(slice(v0, v0 + arm.nv))
+        visc.append(_per_dof(tr.viscous_friction, arm.nv, f"agent {i} viscous_friction"))
+        coul.append(_per_dof(tr.coulomb_friction, arm.nv, f"agent {i} coulomb_friction"))
+        smooth.append(np.full(arm.nv, float(tr.coulomb_smoothing)))
+        armature.append(np.asarray(tr.armature if tr.armature is not None else arm.model.armature, dtype=float))
+    # Frame indices shift while models are appended: look them up at the end.
+    ee = [model.getFrameId(f"a{i}/{arm.ee_frame}") for i, arm in enumerate(arms)]
+    jo = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
+    model.appendBodyToJoint(jo, obj.spatial_inertia(), pin.SE3.Identity())
+    model.addBodyFrame("object", jo, pin.SE3.Identity(), 0)
+    # appendModel does not carry armature over; the object has none.
+    model.armature = np.concatenate(armature + [np.zeros(6)])
+    model.gravity = pin.Motion(np.asarray(gravity_W, dtype=float), np.zeros(3))
+    cms = []
+    for i, (fid, g) in enumerate(zip(ee, grasps)):
+        f = model.frames[fid]
+        cm = pin.RigidConstraintModel(
+            pin.ContactType.CONTACT_6D,
+            model,
+            f.parentJoint,
+            f.placement * g.X_EO,
+            jo,
+            pin.SE3.Identity(),
+            pin.ReferenceFrame.LOCAL,
+        )
+        cm.name = f"grasp{i}"
+        bp = cm.m_baumgarte_parameters
+        bp.Kp, bp.Kd = float(baumgarte[0]), float(baumgarte[1])
+        cm.setBaumgarteCorrectorParameters(bp)
+        cms.append(cm)
+    iq, iv = model.idx_qs[jo], model.idx_vs[jo]
+    return PlantModel(
+        model,
+        list(arms),
+        list(grasps),
+        obj,
+        q_sl,
+        v_sl,
+        jo,
+        slice(iq, iq + 7),
+        slice(iv, iv + 6),
+        ee,
+        cms,
+        np.concatenate(visc),
+        np.concatenate(coul),
+        np.concatenate(smooth),
+        (float(baumgarte[0]), float(baumgarte[1])),
+    )
+
+
+# --- object state in world terms ------------------------------------------------
+
+
+def object_pose(plant: PlantModel, q: np.ndarray) -> pin.SE3:
+    """``X_WO`` from the plant configuration."""
+    return pin.XYZQUATToSE3(q[plant.object_q])
+
+
+def object_twist(plant: PlantModel, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``[pdot_O; omega_O]`` in world axes from the free-flyer's body twist."""
+    R = pin.Quaternion(q[plant.object_q][3:7]).matrix()
+    nu = v[plant.object_v]
+    return np.concatenate((R @ nu[:3], R @ nu[3:]))
+
+
+def consistent_state(
+    plant: PlantModel,
+    X_WO: pin.SE3,
+    v_O: np.ndarray | None = None,
+    q0: Sequence[np.ndarray | None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Plant ``(q, v)`` with every grasp closed at object pose ``X_WO`` and twist ``v_O`` (world)."""
+    v_O = np.zeros(6) if v_O is None else np.asarray(v_O, dtype=float)
+    datas = [a.create_data() for a in plant.arms]
+    st = solve_chain_state(plant.arms, datas, plant.grasps, X_WO, v_O, q0)
+    q = np.zeros(plant.model.nq)
+    v = np.zeros(plant.model.nv)
+    for i in range(plant.n_agents):
+        q[plant.q_slices[i]] = st.q[i]
+        v[plant.v_slices[i]] = st.v[i]
+    q[plant.object_q] = pin.SE3ToXYZQUAT(X_WO)
+    R = X_WO.rotation
+    v[plant.object_v] = np.concatenate((R.T @ v_O[:3], R.T @ v_O[3:]))
+    return q, v
+
+
+# --- dynamics ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PlantAcceleration:
+    """Result of :func:`forward_dynamics`.
+
+    ``a``: plant joint accelerations (nv). ``wrench_O``: (N, 6) wrench of each
+    grasp on the object at ``O``, world axes ``[force; moment]``. ``wrench_E``:
+    (N, 6) the paper's ``f_i``, the same wrench referred to the grasp point
+    ``E_i`` (``wrench_O = J_Oi^T wrench_E``). Rows of released grasps are zero.
+    """
+
+    a: np.ndarray
+    wrench_O: np.ndarray
+    wrench_E: np.ndarray
+
+
+def friction_torque(plant: PlantModel, v: np.ndarray) -> np.ndarray:
+    """Joint friction of the true arms (N m), zero on the object's free-flyer."""
+    out = np.zeros(plant.model.nv)
+    n = plant.object_v.start
+    vv = v[:n]
+    out[:n] = -plant.viscous * vv - plant.coulomb * np.tanh(vv / plant.coulomb_smoothing)
+    return out
+
+
+def forward_dynamics(
+    plant: PlantModel,
+    data: PlantData,
+    q: np.ndarray,
+    v: np.ndarray,
+    tau: np.ndarray,
+    object_wrench_W: np.ndarray | None = None,
+    wrenches: bool = True,
+) -> PlantAcceleration:
+    """Constrained forward dynamics.
+
+    ``tau`` (plant nv): joint torques of the arms (the object's 6 entries are
+    ignored and replaced by ``object_wrench_W``, an external wrench at ``O``
+    in world axes, e.g. minus the paper's ``d_O``). Joint friction is added.
+    ``wrenches=False`` skips the grasp wrenches (zeros), e.g. in inner RK stages.
+    """
+    m, d = plant.model, data.pin_data
+    t = np.array(tau, dtype=float)
+    t += friction_torque(plant, v)
+    R = pin.Quaternion(q[plant.object_q][3:7]).matrix()
+    if object_wrench_W is not None:
+        # A free-flyer's generalized force is the body wrench at its origin in local axes.
+        t[plant.object_v] = np.concatenate((R.T @ object_wrench_W[:3], R.T @ object_wrench_W[3:]))
+    else:
+        t[plant.object_v] = 0.0
+    a = pin.constraintDynamics(m, d, q, v, t, data._cms, data._cds, data.prox)
+    N = plant.n_agents
+    wO = np.zeros((N, 6))
+    wE = np.zeros((N, 6))
+    if not wrenches:
+        return PlantAcceleration(np.array(a), wO, wE)
+    k = 0
+    for i in range(N):
+        if not data.active[i]:
+            continue
+        lam = data._cds[k].contact_force  # on the arm side, in the object frame at O
+        k += 1
+        wO[i, :3] = -(R @ lam.linear)
+        wO[i, 3:] = -(R @ lam.angular)
+        # wrench_O = J_Oi^T wrench_E  <=>  same force, moment n_E = n_O + p_EO_W x F.
+        p_EO_W = R @ plant.grasps[i].p_EO_O
+        wE[i, :3] = wO[i, :3]
+        wE[i, 3:] = wO[i, 3:] + np.cross(p_EO_W, wO[i, :3])
+    return PlantAcceleration(np.array(a), wO, wE)
+
+
+def _constraint_jacobian(plant: PlantModel, data: PlantData, q: np.ndarray) -> np.ndarray:
+    m, d = plant.model, data.pin_data
+    pin.computeJointJacobians(m, d, q)
+    for cm, cd in zip(data._cms, data._cds):
+        cm.calc(m, d, cd)
+    return pin.getConstraintsJacobian(m, d, data._cms, data._cds)
+
+
+def _grasp_errors(plant: PlantModel, data: PlantData, q: np.ndarray, kinematics: bool = True) -> list[pin.SE3]:
+    m, d = plant.model, data.pin_data
+    if kinematics:
+        pin.forwardKinematics(m, d, q)
+    out = []
+    for cm, a in zip(plant.constraints, data.active):
+        if a:
+            out.append((d.oMi[cm.joint1_id] * cm.joint1_placement).actInv(d.oMi[cm.joint2_id] * cm.joint2_placement))
+    return out
+
+
+def constraint_residual(plant: PlantModel, data: PlantData, q: np.ndarray) -> tuple[float, float]:
+    """Worst grasp error over active grasps: (position in m, rotation angle in rad)."""
+    errs = _grasp_errors(plant, data, q)
+    if not errs:
+        return 0.0, 0.0
+    pos = max(float(np.linalg.norm(e.translation)) for e in errs)
+    rot = max(float(np.linalg.norm(pin.log3(e.rotation))) for e in errs)
+    return pos, rot
+
+
+def _factor(Jc: np.ndarray):
+    # The tiny ridge only matters for rank-deficient (planar) Jacobians, whose
+    # redundant rows it resolves in the least-squares sense.
+    JJ = Jc @ Jc.T
+    return cho_factor(JJ + 1e-12 * max(1.0, float(np.trace(JJ)) / len(JJ)) * np.eye(len(JJ)))
+
+
+def project_to_constraints(
+    plant: PlantModel,
+    data: PlantData,
+    q: np.ndarray,
+    v: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton projection of ``q`` onto the closed-chain manifold, then ``v`` onto ``J_c v = 0``.
+
+    ``d/dt log6(c1Mc2) = -J_c v`` for Pinocchio's constraint Jacobian, so the
+    position step is ``dq = J_c^+ r`` (minimum norm). The velocity step removes
+    the constraint-violating part, ``v <- v - J_c^+ J_c v``.
+    """
+    if not any(data.active):
+        return q, v
+    Jc = cho = None
+    for _ in range(max_iter):
+        errs = _grasp_errors(plant, data, q)
+        r = np.concatenate([pin.log6(e).vector for e in errs])
+        if np.abs(r).max() < tol:
+            break
+        Jc = _constraint_jacobian(plant, data, q)
+        cho = _factor(Jc)
+        q = pin.integrate(plant.model, q, Jc.T @ cho_solve(cho, r))
+    # The velocity projection reuses the last factorization: after a step of
+    # size ~1e-9 the Jacobian changes by far less than the tolerance.
+    if Jc is None:
+        Jc = _constraint_jacobian(plant, data, q)
+        cho = _factor(Jc)
+    v = v - Jc.T @ cho_solve(cho, Jc @ v)
+    return q, v
+
+
+def mechanical_energy(plant: PlantModel, data: PlantData, q: np.ndarray, v: np.ndarray) -> float:
+    """Kinetic (Pinocchio's includes the rotor armature) plus gravitational potential energy (J)."""
+    m, d = plant.model, data.pin_data
+    return float(pin.computeKineticEnergy(m, d, q, v) + pin.computePotentialEnergy(m, d, q))

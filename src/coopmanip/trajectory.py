@@ -1,0 +1,104 @@
+"""Desired object trajectories ``x_d(t)``: pose, twist and its derivative, world frame.
+
+A trajectory is any object with ``sample(t) -> DesiredState``. The paper's
+are sums of sinusoids in position and roll-pitch-yaw angles
+(:class:`EulerSinusoid`); a constant pose is the trivial case.
+Angular velocity and acceleration are in world axes:
+``omega = T(eta) eta_dot`` and ``omega_dot = T(eta) eta_ddot + Tdot eta_dot``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pinocchio as pin
+
+from .conventions import euler_rate_matrix, matrix_from_rpy, quat_from_matrix
+
+__all__ = ["DesiredState", "Trajectory", "ConstantPose", "EulerSinusoid"]
+
+
+@dataclass(frozen=True)
+class DesiredState:
+    """Desired pose and motion at time ``t`` (s).
+
+    ``p`` (m), ``R`` rotation matrix, ``quat`` scalar-first, ``eta`` roll-pitch-yaw
+    (rad, unwrapped: the trajectory's own angles), ``v = [pdot; omega]`` and
+    ``a = [pddot; omega_dot]`` in world axes.
+    """
+
+    t: float
+    p: np.ndarray
+    R: np.ndarray
+    quat: np.ndarray
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    @property
+    def X(self) -> pin.SE3:
+        return pin.SE3(self.R, self.p)
+
+
+class Trajectory(Protocol):
+    def sample(self, t: float) -> DesiredState: ...
+
+
+def _state(t, p, pd, pdd, eta, etad, etadd) -> DesiredState:
+    T = euler_rate_matrix(eta)
+    _, th, ps = eta
+    _, thd, psd = etad
+    # d/dt T(eta), column by column from the closed form of T.
+    Td = np.array(
+        [
+            [-np.sin(th) * np.cos(ps) * thd - np.cos(th) * np.sin(ps) * psd, -np.cos(ps) * psd, 0.0],
+            [-np.sin(th) * np.sin(ps) * thd + np.cos(th) * np.cos(ps) * psd, -np.sin(ps) * psd, 0.0],
+            [-np.cos(th) * thd, 0.0, 0.0],
+        ]
+    )
+    w = T @ etad
+    wd = T @ etadd + Td @ etad
+    R = matrix_from_rpy(eta)
+    return DesiredState(
+        float(t), p, R, quat_from_matrix(R), eta, etad, np.concatenate((pd, w)), np.concatenate((pdd, wd))
+    )
+
+
+@dataclass(frozen=True)
+class ConstantPose:
+    """Hold ``p`` (m) and roll-pitch-yaw ``eta`` (rad)."""
+
+    p: np.ndarray
+    eta: np.ndarray
+
+    def sample(self, t: float) -> DesiredState:
+        z = np.zeros(3)
+        return _state(t, np.asarray(self.p, float), z, z, np.asarray(self.eta, float), z, z)
+
+
+@dataclass(frozen=True)
+class EulerSinusoid:
+    """``x_k(t) = offset_k + amplitude_k * sin(omega_k t + phase_k)`` for the six pose coordinates.
+
+    Coordinates are ``[x, y, z, roll, pitch, yaw]`` (m, rad). A cosine is a
+    sine with phase ``pi/2``. The paper's simulation trajectory is
+    ``EulerSinusoid(offset=[-0.225, -0.612, 0.25, -pi, pi/3, 0],
+    amplitude=[0.1, 0.2, 0.05, 0.25, A, 0.25], omega=[0.5, 0.5, 0.5, 0.5, 0.25, 0.5],
+    phase=[0, pi/2, 0, pi/2, 0, pi/2])``.
+    """
+
+    offset: np.ndarray
+    amplitude: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+
+    def sample(self, t: float) -> DesiredState:
+        o, A, w, ph = (np.asarray(x, float) for x in (self.offset, self.amplitude, self.omega, self.phase))
+        s, c = np.sin(w * t + ph), np.cos(w * t + ph)
+        x = o + A * s
+        xd = A * w * c
+        xdd = -A * w * w * s
+        return _state(t, x[:3], xd[:3], xdd[:3], x[3:], xd[3:], xdd[3:])

@@ -1,0 +1,150 @@
+"""The sampled-data loop: what controllers receive, saturation, failures, events."""
+
+import numpy as np
+import pytest
+
+from coopmanip.control.base import AgentContext, ControllerStop, ControlOutput, GravityCompensation
+from coopmanip.conventions import rpy_from_matrix
+from coopmanip.models.grasp import LoadDistribution, grasp_jacobian
+from coopmanip.models.object import object_gravity
+from coopmanip.sim.disturbances import FunctionDisturbance
+from coopmanip.sim.plant import build_plant, consistent_state
+from coopmanip.sim.runner import AgentFailure, SensorModel, SimulationConfig, simulate
+from coopmanip.trajectory import ConstantPose
+
+
+def setup(layout):
+    arms, grasps, obj, X_WO = layout
+    offs = [g.p_EO_O for g in grasps]
+    dist = LoadDistribution.create([1.0] * len(arms), [0.6, 0.4, 0.75, 0.25][: len(arms)], offs)
+    plant = build_plant(arms, grasps, obj)
+    q0, v0 = consistent_state(plant, X_WO)
+    ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))]
+    return plant, q0, v0, ctrls, dist, X_WO
+
+
+class Recorder:
+    """Wraps a controller and keeps every (t, q, dq) it was given."""
+
+    def __init__(self, inner=None, n=None):
+        self.inner, self.n, self.calls = inner, n, []
+
+    def __call__(self, t, q, dq):
+        self.calls.append((t, q.copy(), dq.copy()))
+        return self.inner(t, q, dq) if self.inner else np.zeros(len(q))
+
+
+@pytest.mark.parametrize("layout", ["four_ur5", "two_planar"])
+def test_gravity_compensation_holds_the_object(request, layout):
+    plant, q0, v0, ctrls, dist, X_WO = setup(request.getfixturevalue(layout))
+    traj = ConstantPose(X_WO.translation, rpy_from_matrix(X_WO.rotation))
+    r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.3), trajectory=traj, distribution=dist)
+    assert r.status == "completed" and not r.events
+    assert np.abs(r.object_position - X_WO.translation).max() < 1e-9
+    assert np.abs(r.desired_position - X_WO.translation).max() == 0
+    # The grasp wrenches sum (at O) to the object's weight at every sample.
+    g_O = object_gravity(plant.obj.parameters(), X_WO.rotation)
+    R = X_WO.rotation
+    total = sum(
+        np.einsum("ij,tj->ti", grasp_jacobian(R @ g.p_EO_O).T, a.wrench) for g, a in zip(plant.grasps, r.agents)
+    )
+    assert np.abs(total - g_O).max() < 1e-8 * plant.obj.mass * 9.81
+    # Erhart-Hirche shares create no internal wrench.
+    assert np.abs(r.internal_wrench).max() < 1e-6
+
+
+def test_controllers_get_only_their_own_sensors(four_ur5):
+    plant, q0, v0, ctrls, dist, _ = setup(four_ur5)
+    recs = [Recorder(c) for c in ctrls]
+    r = simulate(plant, recs, q0, v0, SimulationConfig(0.02, control_rate=250.0))
+    for i, rec in enumerate(recs):
+        assert len(rec.calls) == 5  # 20 ms at 250 Hz
+        for k, (t, q, dq) in enumerate(rec.calls):
+            assert t == pytest.approx(4e-3 * k)
+            assert q.shape == (6,) and dq.shape == (6,)
+            assert np.array_equal(q, r.agents[i].q[4 * k]) and np.array_equal(dq, r.agents[i].dq[4 * k])
+    # Zero-order hold: the applied torque changes only at control instants.
+    for a in r.agents:
+        for k in range(5):
+            block = a.tau[4 * k : 4 * k + 4]
+            assert np.all(block == block[0])
+
+
+def test_sensor_noise_quantization_and_delay(two_planar):
+    plant, q0, v0, ctrls, dist, _ = setup(two_planar)
+    res = 2 * np.pi / 4096
+    recs = [Recorder(c) for c in ctrls]
+    r = simulate(plant, recs, q0, v0, SimulationConfig(0.01, sensor=SensorModel(encoder_resolution=res, delay_samples=1)))
+    t, q, _ = recs[0].calls[3]
+    assert np.allclose(q / res, np.round(q / res))
+    assert np.allclose(q, np.round(r.agents[0].q[2] / res) * res)  # one sample late
+    recs = [Recorder(c) for c in ctrls]
+    simulate(plant, recs, q0, v0, SimulationConfig(0.005, sensor=SensorModel(noise_q_std=1e-3, seed=3)))
+    noise = recs[1].calls[0][1] - q0[plant.q_slices[1]]
+    assert 0 < np.abs(noise).max() < 5e-3
+
+
+def test_saturation_records_command_and_applied(four_ur5):
+    plant, q0, v0, _, _, _ = setup(four_ur5)
+    big = [lambda t, q, dq: np.full(len(q), 1000.0)] * 4
+    r = simulate(plant, big, q0, v0, SimulationConfig(0.003, torque_limits=[np.full(6, 150.0)] * 4))
+    assert np.all(r.agents[2].tau_cmd == 1000.0) and np.all(r.agents[2].tau == 150.0)
+    assert np.allclose(r.agents[0].attrs["torque_limit"], 150.0)
+    assert np.allclose(r.agents[0].attrs["urdf_effort_limit"], [150, 150, 150, 28, 28, 28])
+
+
+def test_agent_failures(four_ur5):
+    plant, q0, v0, ctrls, dist, _ = setup(four_ur5)
+    cfg = SimulationConfig(0.1, failures=[AgentFailure(1, 0.05, "limp"), AgentFailure(3, 0.05, "release")])
+    r = simulate(plant, ctrls, q0, v0, cfg, distribution=dist)
+    assert r.status == "completed"
+    ev = r.events_of("agent_failure")
+    assert [(e.agent, e.time) for e in ev] == [(1, pytest.approx(0.05)), (3, pytest.approx(0.05))]
+    after = r.time >= 0.05 - 1e-12
+    assert np.all(r.agents[1].tau[after] == 0) and np.any(r.agents[1].tau[~after] != 0)
+    assert np.all(r.agents[3].wrench[after] == 0) and np.any(r.agents[1].wrench[after] != 0)
+    assert r.constraint_residual.max() < 1e-6  # the remaining grasps stay closed
+    # The load is now carried by fewer agents, so the object sags.
+    assert np.abs(r.object_position[-1] - r.object_position[0]).max() > 1e-4
+
+
+def test_controller_stop_is_reported(four_ur5):
+    plant, q0, v0, ctrls, _, _ = setup(four_ur5)
+
+    def stopper(t, q, dq):
+        if t >= 0.01:
+            raise ControllerStop("funnel left: e_s[x] / rho = 1.02", t, "e_s[x]", 1.02)
+        return ctrls[0](t, q, dq)
+
+    r = simulate(plant, [stopper] + ctrls[1:], q0, v0, SimulationConfig(0.1))
+    assert r.status == "stopped"
+    (e,) = r.events_of("controller_stop")
+    assert e.time == pytest.approx(0.01) and e.value == 1.02 and "funnel" in e.message
+    assert r.time[-1] < 0.01
+
+
+def test_non_finite_state_is_reported(four_ur5):
+    plant, q0, v0, ctrls, _, _ = setup(four_ur5)
+    bad = FunctionDisturbance(obj=lambda t, q, v: np.full(6, np.nan) if t > 0.004 else np.zeros(6))
+    r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.05), disturbances=[bad])
+    assert r.status == "diverged" and r.events_of("non_finite")
+
+
+def test_bad_configuration_refused(four_ur5):
+    plant, q0, v0, ctrls, _, _ = setup(four_ur5)
+    with pytest.raises(ValueError, match="whole number of integration steps"):
+        simulate(plant, ctrls, q0, v0, SimulationConfig(0.1, control_rate=120.0))
+    with pytest.raises(ValueError, match="duration"):
+        simulate(plant, ctrls, q0, v0, SimulationConfig(-1.0))
+    with pytest.raises(ValueError, match="controllers"):
+        simulate(plant, ctrls[:2], q0, v0, SimulationConfig(0.1))
+    # 120 Hz works with dt = 1/960 s (8 steps per period).
+    r = simulate(plant, ctrls, q0, v0, SimulationConfig(1 / 60, dt=1 / 960, control_rate=120.0))
+    assert r.attrs["control_period_s"] == pytest.approx(1 / 120)
+
+
+def test_internals_are_logged(two_planar):
+    plant, q0, v0, ctrls, _, _ = setup(two_planar)
+    r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.01))
+    u = r.agents[0].controller["u"]
+    assert u.shape == (10, 3) and np.all(np.isfinite(u))
