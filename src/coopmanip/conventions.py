@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "skew",
+    "cross",
     "quat_product",
     "quat_conjugate",
     "quat_E",
@@ -40,6 +40,7 @@ __all__ = [
     "quat_from_rpy",
     "rpy_from_quat",
     "euler_rate_matrix",
+    "euler_rate_matrix_dot",
     "representation_jacobian",
     "wrap_angle",
     "se3_from_pos_quat",
@@ -59,11 +60,16 @@ def skew(a: np.ndarray) -> np.ndarray:
 # --- quaternion algebra in the paper's scalar-first convention -------------
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` for 3-vectors (``np.cross`` costs ~10 us per call on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def quat_product(z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
     """Paper eq. (quat_prod): ``z1 (x) z2`` for scalar-first quaternions."""
     p1, e1 = z1[0], np.asarray(z1[1:])
     p2, e2 = z2[0], np.asarray(z2[1:])
-    return np.concatenate(([p1 * p2 - e1 @ e2], p1 * e2 + p2 * e1 + np.cross(e1, e2)))
+    return np.concatenate(([p1 * p2 - e1 @ e2], p1 * e2 + p2 * e1 + cross(e1, e2)))
 
 
 def quat_conjugate(z: np.ndarray) -> np.ndarray:
@@ -101,12 +107,15 @@ def quat_xyzw_from_wxyz(q_wxyz: np.ndarray) -> np.ndarray:
 
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     """Scalar-first unit quaternion of a rotation matrix, with ``phi >= 0``."""
-    z = quat_wxyz_from_xyzw(Rotation.from_matrix(R).as_quat())
+    # Pinocchio's conversion (C++) is ~20x faster than SciPy's for one matrix.
+    z = quat_wxyz_from_xyzw(pin.Quaternion(np.asarray(R, dtype=float)).coeffs())
+    z /= np.linalg.norm(z)
     return z if z[0] >= 0.0 else -z
 
 
 def matrix_from_quat(z: np.ndarray) -> np.ndarray:
-    return Rotation.from_quat(quat_xyzw_from_wxyz(z)).as_matrix()
+    q = np.asarray(z, dtype=float)
+    return pin.Quaternion(q[0], q[1], q[2], q[3]).normalized().matrix()
 
 
 def quat_from_pin(q: pin.Quaternion) -> np.ndarray:
@@ -152,7 +161,7 @@ def pos_quat_from_se3(X: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
 def matrix_from_rpy(eta: np.ndarray) -> np.ndarray:
     """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``eta = [phi, theta, psi]`` (rad)."""
     phi, theta, psi = eta
-    return Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()
+    return pin.rpy.rpyToMatrix(float(phi), float(theta), float(psi))
 
 
 def rpy_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -187,6 +196,20 @@ def euler_rate_matrix(eta: np.ndarray) -> np.ndarray:
     _, th, ps = eta
     cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
     return np.array([[cth * cps, -sps, 0.0], [cth * sps, cps, 0.0], [-sth, 0.0, 1.0]])
+
+
+def euler_rate_matrix_dot(eta: np.ndarray, eta_dot: np.ndarray) -> np.ndarray:
+    """``d/dt T(eta)`` along ``eta_dot`` (product rule on the closed form of ``T``)."""
+    _, th, ps = eta
+    _, thd, psd = eta_dot
+    sth, cth, sps, cps = np.sin(th), np.cos(th), np.sin(ps), np.cos(ps)
+    return np.array(
+        [
+            [-sth * cps * thd - cth * sps * psd, -cps * psd, 0.0],
+            [-sth * sps * thd + cth * cps * psd, -sps * psd, 0.0],
+            [-cth * thd, 0.0, 0.0],
+        ]
+    )
 
 
 def representation_jacobian(eta: np.ndarray) -> np.ndarray:

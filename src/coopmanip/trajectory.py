@@ -15,9 +15,9 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
-from .conventions import euler_rate_matrix, matrix_from_rpy, quat_from_matrix
+from .conventions import euler_rate_matrix, euler_rate_matrix_dot, matrix_from_rpy, quat_from_matrix
 
-__all__ = ["DesiredState", "Trajectory", "ConstantPose", "EulerSinusoid"]
+__all__ = ["DesiredState", "Trajectory", "ConstantPose", "EulerSinusoid", "paper_simulation_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -49,16 +49,7 @@ class Trajectory(Protocol):
 
 def _state(t, p, pd, pdd, eta, etad, etadd) -> DesiredState:
     T = euler_rate_matrix(eta)
-    _, th, ps = eta
-    _, thd, psd = etad
-    # d/dt T(eta), column by column from the closed form of T.
-    Td = np.array(
-        [
-            [-np.sin(th) * np.cos(ps) * thd - np.cos(th) * np.sin(ps) * psd, -np.cos(ps) * psd, 0.0],
-            [-np.sin(th) * np.sin(ps) * thd + np.cos(th) * np.cos(ps) * psd, -np.sin(ps) * psd, 0.0],
-            [-np.cos(th) * thd, 0.0, 0.0],
-        ]
-    )
+    Td = euler_rate_matrix_dot(eta, etad)
     w = T @ etad
     wd = T @ etadd + Td @ etad
     R = matrix_from_rpy(eta)
@@ -102,3 +93,17 @@ class EulerSinusoid:
         xd = A * w * c
         xdd = -A * w * w * s
         return _state(t, x[:3], xd[:3], xdd[:3], x[3:], xd[3:], xdd[3:])
+
+
+def paper_simulation_trajectory(pitch_amplitude: float) -> EulerSinusoid:
+    """The simulation section's ``x_d(t)``:
+    ``p_d = [-0.225 + 0.1 sin(0.5t), -0.612 + 0.2 cos(0.5t), 0.25 + 0.05 sin(0.5t)]``,
+    ``eta_d = [-pi + 0.25 cos(0.5t), pi/3 + A sin(0.25t), 0.25 cos(0.5t)]``
+    (``A = pi/6`` adaptive, ``pi/9`` PPC)."""
+    h = np.pi / 2
+    return EulerSinusoid(
+        offset=np.array([-0.225, -0.612, 0.25, -np.pi, np.pi / 3, 0.0]),
+        amplitude=np.array([0.1, 0.2, 0.05, 0.25, pitch_amplitude, 0.25]),
+        omega=np.array([0.5, 0.5, 0.5, 0.5, 0.25, 0.5]),
+        phase=np.array([0.0, h, 0.0, h, 0.0, h]),
+    )

@@ -52,7 +52,8 @@ class AgentContext:
 
     ``p_EO_O`` holds every agent's grasp offset in object axes (needed by the
     Erhart-Hirche distribution); ``failures`` lists (time, agent) events that
-    were announced offline.
+    were announced offline; ``internal_wrench_O`` (N x 6, optional) are desired
+    internal wrenches at the grasp points in object axes (Remark "Internal forces").
     """
 
     index: int
@@ -65,6 +66,7 @@ class AgentContext:
     trajectory: Any = None
     gains: Mapping[str, Any] = field(default_factory=dict)
     failures: Sequence[tuple[float, int]] = ()
+    internal_wrench_O: np.ndarray | None = None
 
 
 class GravityCompensation:

@@ -62,8 +62,8 @@ class ArmModel:
         ee_frame, ee_frame_id: end-effector frame ``E``.
         X_WB: base placement in the world.
         task: controlled task coordinates (spatial or planar).
-        max_condition: task Jacobians with a larger 2-norm condition number are
-            refused as singular by the task-space functions.
+        max_condition: task Jacobians with a larger (1-norm) condition number
+            are refused as singular by the task-space functions.
     """
 
     name: str
@@ -261,19 +261,26 @@ def nullspace_projector(arm: ArmModel, data: ArmData, q: np.ndarray) -> np.ndarr
     return np.eye(arm.nv) - np.linalg.pinv(J) @ J
 
 
-def _check_square(arm: ArmModel, J: np.ndarray) -> None:
+def _square_inverse(arm: ArmModel, J: np.ndarray) -> np.ndarray:
+    """``J^-1``, refusing redundant arms and (near-)singular configurations."""
     if J.shape[0] != J.shape[1]:
         raise SingularConfigurationError(
             f"{arm.name}: task-space terms need as many joints ({arm.nv}) as task coordinates "
             f"({arm.task.dim}); use the joint-space terms and nullspace_projector for redundant arms"
         )
-    s = np.linalg.svd(J, compute_uv=False)
-    cond = s[0] / s[-1] if s[-1] > 0 else np.inf
+    try:
+        Ji = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        Ji = None
+    # 1-norm condition number: as telling as the 2-norm one near a
+    # singularity (they differ by at most a factor n) and needs no SVD.
+    cond = np.inf if Ji is None else np.linalg.norm(J, 1) * np.linalg.norm(Ji, 1)
     if not cond < arm.max_condition:
         raise SingularConfigurationError(
             f"{arm.name}: task Jacobian condition number {cond:.3g} exceeds {arm.max_condition:.3g} "
             "(kinematic singularity); move the arm base or the grasp away from it"
         )
+    return Ji
 
 
 @dataclass(frozen=True)
@@ -295,9 +302,8 @@ class TaskDynamics:
 def task_dynamics(arm: ArmModel, data: ArmData, q: np.ndarray, v: np.ndarray) -> TaskDynamics:
     """Task-space ``M_i, C_i, g_i`` at ``(q, v)``; refuses singular or redundant arms."""
     J = task_jacobian(arm, data, q)
-    _check_square(arm, J)
+    Ji = _square_inverse(arm, J)
     Jd = arm.task.rows_of(ee_jacobian_dot(arm, data, q, v))
-    Ji = np.linalg.inv(J)
     Mq = mass_matrix(arm, data, q)
     Cq = coriolis_matrix(arm, data, q, v)
     gq = gravity_torque(arm, data, q)
@@ -321,9 +327,8 @@ def task_regressor(
     ``qddot_r = J^-1 (a_r - Jdot qdot_r)`` (NOTES.md item 5).
     """
     J = task_jacobian(arm, data, q)
-    _check_square(arm, J)
+    Ji = _square_inverse(arm, J)
     Jd = arm.task.rows_of(ee_jacobian_dot(arm, data, q, v))
-    Ji = np.linalg.inv(J)
     qd_r = Ji @ v_r
     qdd_r = Ji @ (a_r - Jd @ qd_r)
     return Ji.T @ joint_regressor(arm, data, q, v, qd_r, qdd_r)

@@ -22,7 +22,7 @@ from typing import Literal, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..conventions import skew
+from ..conventions import cross, skew
 
 __all__ = [
     "Grasp",
@@ -74,7 +74,7 @@ def object_pose_from_ee(X_WE: pin.SE3, grasp: Grasp) -> pin.SE3:
 def object_twist_from_ee(v_E: np.ndarray, p_EO_W: np.ndarray) -> np.ndarray:
     """``v_O = J_Oi^-1 v_E``: ``omega_O = omega_E``, ``pdot_O = pdot_E + omega x p_EO_W``."""
     w = v_E[3:]
-    return np.concatenate((v_E[:3] + np.cross(w, p_EO_W), w))
+    return np.concatenate((v_E[:3] + cross(w, p_EO_W), w))
 
 
 def grasp_jacobian(p_EO_W: np.ndarray) -> np.ndarray:
@@ -87,7 +87,7 @@ def grasp_jacobian(p_EO_W: np.ndarray) -> np.ndarray:
 def grasp_jacobian_dot(p_EO_W: np.ndarray, omega_O: np.ndarray) -> np.ndarray:
     """``d/dt J_Oi`` for a rigid grasp: ``d/dt p_EO_W = omega_O x p_EO_W``."""
     Jd = np.zeros((6, 6))
-    Jd[:3, 3:] = skew(np.cross(omega_O, p_EO_W))
+    Jd[:3, 3:] = skew(cross(omega_O, p_EO_W))
     return Jd
 
 

@@ -16,7 +16,7 @@ from .arm import ArmModel, load_arm
 from .grasp import Grasp
 from .object import RigidObject, box
 
-__all__ = ["Layout", "four_ur5_box", "two_planar_widowx"]
+__all__ = ["Layout", "four_ur5_box", "two_planar_widowx", "paper_four_ur5"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,4 +61,39 @@ def two_planar_widowx() -> Layout:
         Grasp.from_object_point(np.array([-0.0675, 0.0, 0.0]), np.eye(3)),
         Grasp.from_object_point(np.array([0.0675, 0.0, 0.0]), _yaw(np.pi)),
     ]
+    return Layout(arms, grasps, obj, X_WO)
+
+
+def paper_four_ur5(mass: float = 2.0, size: tuple[float, float, float] = (0.3, 0.3, 0.1)) -> Layout:
+    """Four UR5 holding a box for the paper's simulation (values the paper leaves open).
+
+    The box (default 0.3 x 0.3 x 0.1 m, 2 kg) is grasped on its +-y faces at
+    x = +-0.1 m, tool z into the box, tool x along the box's z. At the paper's
+    initial pose (roll -pi) the box's y axis is horizontal, so the desired
+    pitch motion turns the box about the grasps' approach axes (UR5 wrist 3).
+    Bases stand on the floor (z = 0), 0.55 m beyond each grasp point along
+    the approach axis. Chosen by a search over grasp spacing, stand-off and
+    base height that minimizes the worst task-Jacobian condition number along
+    the whole adaptive trajectory (pitch amplitude pi/6): 12.7 (1-norm), with
+    at least 0.53 rad to every joint limit. ``X_WO`` is the paper's
+    ``x_O(0) = [-0.225, -0.612, 0.161, -pi, pi/3, 0]``.
+    """
+    from ..conventions import matrix_from_rpy
+
+    obj = box(size, mass)
+    X_WO = pin.SE3(matrix_from_rpy([-np.pi, np.pi / 3, 0.0]), np.array([-0.225, -0.612, 0.161]))
+    # The stand-off is measured at the trajectory's mid height, 0.25 m.
+    X_ref = pin.SE3(X_WO.rotation, np.array([-0.225, -0.612, 0.25]))
+    arms, grasps = [], []
+    for sx in (1.0, -1.0):
+        for sy in (1.0, -1.0):
+            z_E = np.array([0.0, -sy, 0.0])
+            x_E = np.array([0.0, 0.0, 1.0])
+            R_OE = np.column_stack((x_E, np.cross(z_E, x_E), z_E))
+            g = Grasp.from_object_point(np.array([0.1 * sx, size[1] / 2 * sy, 0.0]), R_OE)
+            p_E = (X_ref * g.X_OE).translation
+            side = np.sign(p_E[1] - X_ref.translation[1])
+            p_B = np.array([p_E[0], p_E[1] + side * 0.55, 0.0])
+            grasps.append(g)
+            arms.append(load_arm("ur5", pin.SE3(_yaw(-side * np.pi / 2), p_B)))
     return Layout(arms, grasps, obj, X_WO)

@@ -129,6 +129,12 @@ def object_gravity(theta: np.ndarray, R_WO: np.ndarray, gravity_W: np.ndarray = 
     return np.concatenate((-m * gravity_W, -np.cross(h, gravity_W)))
 
 
+def _inertia_map(a: np.ndarray) -> np.ndarray:
+    """``L(a)`` with ``I a = L(a) [Ixx, Ixy, Iyy, Ixz, Iyz, Izz]`` for symmetric ``I``."""
+    x, y, z = a
+    return np.array([[x, y, 0.0, z, 0.0, 0.0], [0.0, x, y, 0.0, z, 0.0], [0.0, 0.0, 0.0, x, y, z]])
+
+
 def object_regressor(
     R_WO: np.ndarray,
     v_O: np.ndarray,
@@ -136,15 +142,21 @@ def object_regressor(
     a_r: np.ndarray,
     gravity_W: np.ndarray = GRAVITY_W,
 ) -> np.ndarray:
-    """``Y_O`` (6x10): ``Y_O theta_O = M_O a_r + C_O(v_O) v_r + g_O`` (world axes)."""
-    # Exactly linear in theta, so column k is the expression at the unit vector e_k.
-    Y = np.empty((6, 10))
-    for k in range(10):
-        e = np.zeros(10)
-        e[k] = 1.0
-        Y[:, k] = (
-            object_mass_matrix(e, R_WO) @ a_r
-            + object_coriolis_matrix(e, R_WO, v_O) @ v_r
-            + object_gravity(e, R_WO, gravity_W)
-        )
+    """``Y_O`` (6x10): ``Y_O theta_O = M_O a_r + C_O(v_O) v_r + g_O`` (world axes).
+
+    Closed form of the terms above, grouped by parameter (m; h; I_O). The
+    tests check it against the matrices themselves.
+    """
+    pd, w = v_O[:3], v_O[3:]
+    pdr, wr = v_r[:3], v_r[3:]
+    al, aa = a_r[:3] - gravity_W, a_r[3:]
+    Sw = skew(w)
+    Y = np.zeros((6, 10))
+    Y[:3, 0] = al
+    # h columns (h_W = R h): linear [S(alpha) + S(w) S(w_r)] h_W,
+    # angular [-S(a - a_g) - S(w) S(pdot_r) + S(w_r) S(pdot)] h_W.
+    Y[:3, 1:4] = (skew(aa) + Sw @ skew(wr)) @ R_WO
+    Y[3:, 1:4] = (-skew(al) - Sw @ skew(pdr) + skew(wr) @ skew(pd)) @ R_WO
+    # I columns: R L(R^T alpha) + S(w) R L(R^T w_r).
+    Y[3:, 4:10] = R_WO @ _inertia_map(R_WO.T @ aa) + Sw @ R_WO @ _inertia_map(R_WO.T @ wr)
     return Y

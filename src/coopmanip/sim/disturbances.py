@@ -25,8 +25,8 @@ from typing import Callable, Literal, Protocol, Sequence
 
 import numpy as np
 
-from ..conventions import representation_jacobian, rpy_from_matrix
 from ..models.arm import task_jacobian
+from ..models.disturbance import object_pose_norm, paper_delta_agent, paper_delta_object
 from .plant import PlantModel, object_pose, object_twist
 
 __all__ = [
@@ -34,8 +34,6 @@ __all__ = [
     "PaperAgentDisturbance",
     "PaperObjectDisturbance",
     "FunctionDisturbance",
-    "paper_delta_agent",
-    "paper_delta_object",
 ]
 
 
@@ -47,18 +45,6 @@ class Disturbance(Protocol):
 
     def object_wrench(self, plant: PlantModel, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
         """Applied wrench on the object at ``O``, world axes ``[N; N m]``."""
-
-
-def paper_delta_agent(t: float, q_i: np.ndarray, dq_i: np.ndarray, omega: float, phase: float) -> np.ndarray:
-    """Diagonal of the paper's ``delta_i(q_i, qdot_i, t)``: ``||q_i|| sin(w t + phi) + qdot_i``."""
-    return np.linalg.norm(q_i) * np.sin(omega * t + phase) + dq_i
-
-
-def paper_delta_object(
-    t: float, x_norm: float, v_O_task: np.ndarray, omega: float, phase: float
-) -> np.ndarray:
-    """Diagonal of the paper's ``delta_O``: ``||x|| sin(w t + phi) + v_O`` (task coordinates)."""
-    return x_norm * np.sin(omega * t + phase) + v_O_task
 
 
 @dataclass(frozen=True)
@@ -80,7 +66,9 @@ class PaperAgentDisturbance:
                 "coordinates; give a user disturbance function for redundant arms"
             )
         d_i = paper_delta_agent(t, qi, vi, self.omega, self.phase) * np.asarray(self.dbar, dtype=float)
-        data = self._scratch.setdefault(id(plant), arm.create_data())
+        if self.agent not in self._scratch:
+            self._scratch[self.agent] = arm.create_data()
+        data = self._scratch[self.agent]
         J = task_jacobian(arm, data, qi)
         out = np.zeros(plant.model.nv)
         out[plant.v_slices[self.agent]] = -J.T @ d_i
@@ -106,11 +94,7 @@ class PaperObjectDisturbance:
         task = plant.arms[0].task
         X = object_pose(plant, q)
         vO = object_twist(plant, q, v)
-        if self.object_norm == "pose":
-            x = np.concatenate((X.translation, rpy_from_matrix(X.rotation)))
-        else:
-            x = representation_jacobian(rpy_from_matrix(X.rotation)) @ vO
-        xn = float(np.linalg.norm(task.vec(x)))
+        xn = object_pose_norm(task, X.translation, X.rotation, vO, self.object_norm)
         d_O = paper_delta_object(t, xn, task.vec(vO), self.omega, self.phase) * np.asarray(self.dbar, dtype=float)
         return -task.lift(d_O)
 

@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve
 
+from ..conventions import cross
 from ..models.arm import ArmModel
 from ..models.chain import solve_chain_state
 from ..models.grasp import Grasp
@@ -326,7 +327,7 @@ def forward_dynamics(
         # wrench_O = J_Oi^T wrench_E  <=>  same force, moment n_E = n_O + p_EO_W x F.
         p_EO_W = R @ plant.grasps[i].p_EO_O
         wE[i, :3] = wO[i, :3]
-        wE[i, 3:] = wO[i, 3:] + np.cross(p_EO_W, wO[i, :3])
+        wE[i, 3:] = wO[i, 3:] + cross(p_EO_W, wO[i, :3])
     return PlantAcceleration(np.array(a), wO, wE)
 
 
