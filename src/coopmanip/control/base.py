@@ -16,7 +16,7 @@ from typing import Any, Mapping, Protocol, Sequence
 import numpy as np
 
 from ..models.arm import ArmModel, ee_placement, gravity_torque, task_jacobian
-from ..models.grasp import Grasp, LoadDistribution, distribution_blocks, object_pose_from_ee
+from ..models.grasp import Grasp, LoadDistribution, object_pose_from_ee
 from ..models.object import GRAVITY_W, RigidObject, object_gravity
 
 __all__ = ["ControlOutput", "AgentController", "ControllerStop", "AgentContext", "GravityCompensation"]
@@ -77,16 +77,24 @@ class GravityCompensation:
     exact models it holds the chain still.
     """
 
-    def __init__(self, ctx: AgentContext):
+    def __init__(self, ctx: AgentContext, update_on_failure: bool = True):
+        from .common import AgentDistribution  # common imports this module
+
         self.ctx = ctx
         self.data = ctx.arm.create_data()
         self.theta_O = ctx.obj.parameters()
+        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
         c, arm, d = self.ctx, self.ctx.arm, self.data
         X_WO = object_pose_from_ee(ee_placement(arm, d, q), c.grasp)
         R = X_WO.rotation
-        J_M = distribution_blocks(c.distribution, R, c.p_EO_O)[c.index]
+        J_M = self.dist.block(t, R)
         u = arm.task.vec(J_M @ object_gravity(self.theta_O, R, c.gravity_W))
+        if c.internal_wrench_O is not None:
+            from .baselines import internal_wrench_term
+
+            u = u + arm.task.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O,
+                                                      c.internal_wrench_O))
         tau = gravity_torque(arm, d, q) + task_jacobian(arm, d, q).T @ u
         return ControlOutput(tau, {"u": u})

@@ -1,0 +1,212 @@
+"""The paper's adaptive controller with quaternion feedback (Section "Adaptive Control
+with Quaternion Feedback"), per agent, with NOTES.md errata 4 and 5 applied.
+
+Agent i, from its own ``(t, q_i, qdot_i)`` (6-D object quantities, then the
+task projection ``P``):
+
+    e_p = p_O - p_d,  e_zeta = zeta_d (x) zeta_O^+ = [e_phi, e_eps]
+    s = e_eps (main text)  or  s = e_phi e_eps (Remark "Unwinding")
+    e = [e_p; -s],  v_f = [pdot_d - k_p e_p; omega_d + k_zeta s],  e_vf = v_O - v_f
+    vdot_f from the error dynamics and measured v_O (no acceleration sensing)
+    u_i = Y_i theta_i^ + delta_i d_i^ + J_Mi [-e + Y_O theta_O^ + delta_O d_O^ - K_v e_vf]
+    tau_i = J_i^T u_i
+
+with ``Y_i = Y_i(q_i, qdot_i, J_Oi v_f, J_Oi vdot_f + Jdot_Oi v_f)`` the
+task-space Slotine-Li regressor and ``Y_O = Y_O(R_O, v_O, v_f, vdot_f)``.
+Adaptation (explicit Euler at the control instants), each agent keeping its own
+copies of ``theta_O^`` and ``d_O^``:
+
+    theta_i^' = -gamma_i Y_i^T J_Oi e_vf,   theta_O^' = -gamma_O Y_O^T e_vf
+    d_i^'     = -beta_i delta_i^T J_Oi e_vf, d_O^'     = -beta_O delta_O^T e_vf
+
+The law needs square task Jacobians (``n_i`` = task dimension); redundant arms
+are refused (use PPC or the baselines for them; docs/controllers.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+
+from ..models.arm import inertial_parameters, task_jacobian, task_regressor
+from ..models.disturbance import object_pose_norm, paper_delta_agent, paper_delta_object
+from ..models.object import object_regressor
+from .base import AgentContext, ControlOutput
+from .baselines import internal_wrench_term
+from .common import AgentDistribution, QuaternionTrack, estimate_object, quaternion_error, quaternion_error_rate
+
+__all__ = ["AdaptiveGains", "PaperDelta", "AdaptiveController", "reference_velocity"]
+
+
+@dataclass(frozen=True)
+class PaperDelta:
+    """The paper's known disturbance structure, with its frequencies and phases (rad/s, rad)."""
+
+    omega_i: float
+    phase_i: float
+    omega_O: float
+    phase_O: float
+    object_norm: str = "pose"
+
+
+@dataclass(frozen=True)
+class AdaptiveGains:
+    """Gains and options of the adaptive law.
+
+    ``k_p``, ``k_zeta``: 3-vectors (world x, y, z), or scalars. ``K_v``: one
+    entry per task coordinate (or scalar). ``gamma_*``, ``beta_*``:
+    adaptation gains. ``error``: ``"quaternion"`` (main text) or
+    ``"unwinding_free"`` (``e = [e_p, -e_phi e_eps]``). ``delta``: ``None``
+    (no disturbance model), a :class:`PaperDelta`, or a pair of callables
+    ``(delta_i(t, q, dq) -> k x mu, delta_O(t, X_WO, v_O) -> k x mu_O)``.
+    ``projection``: optional ``(lower, upper)`` boxes for ``theta_i^`` and
+    ``theta_O^`` as ``((lo_i, hi_i), (lo_O, hi_O))`` (off by default, as in the paper).
+    ``quaternion_sign``: ``"nearest"`` starts ``zeta_O`` on the sign with
+    ``e_phi >= 0``; ``"canonical"`` takes ``w >= 0`` (can start at ``e_phi ~ -1``).
+    """
+
+    k_p: float | Sequence[float] = 1.0
+    k_zeta: float | Sequence[float] = 1.0
+    K_v: float | Sequence[float] = 1.0
+    gamma_i: float = 1.0
+    gamma_O: float = 1.0
+    beta_i: float = 1.0
+    beta_O: float = 1.0
+    error: Literal["quaternion", "unwinding_free"] = "quaternion"
+    delta: PaperDelta | tuple[Callable, Callable] | None = None
+    projection: tuple | None = None
+    quaternion_sign: Literal["nearest", "canonical"] = "nearest"
+
+
+def reference_velocity(
+    p_O, v_O, z_O, ds, k_p, k_zeta, error: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(e6, v_f, vdot_f, e_zeta)`` of the adaptive law, all 6-D world quantities.
+
+    ``vdot_f`` is the exact time derivative of ``v_f`` along the motion with
+    object twist ``v_O``, from eq. (error_dynamics); checked by finite
+    differences in the tests.
+    """
+    e_z = quaternion_error(ds.quat, z_O)
+    e_p = p_O - ds.p
+    e_rate = quaternion_error_rate(e_z, v_O[3:], ds.v[3:])
+    if error == "quaternion":
+        s, sd = e_z[1:], e_rate[1:]
+    elif error == "unwinding_free":
+        s, sd = e_z[0] * e_z[1:], e_rate[0] * e_z[1:] + e_z[0] * e_rate[1:]
+    else:
+        raise ValueError(f"error must be 'quaternion' or 'unwinding_free', got {error!r}")
+    v_f = np.concatenate((ds.v[:3] - k_p * e_p, ds.v[3:] + k_zeta * s))
+    vd_f = np.concatenate((ds.a[:3] - k_p * (v_O[:3] - ds.v[:3]), ds.a[3:] + k_zeta * sd))
+    return np.concatenate((e_p, -s)), v_f, vd_f, e_z
+
+
+class AdaptiveController:
+    """Agent controller implementing the adaptive quaternion law. See the module docstring."""
+
+    def __init__(self, ctx: AgentContext, gains: AdaptiveGains, theta_i0: np.ndarray | None = None,
+                 theta_O0: np.ndarray | None = None, update_on_failure: bool = True):
+        arm = ctx.arm
+        if arm.is_redundant:
+            raise ValueError(
+                f"agent {ctx.index} ({arm.name}, {arm.nv} joints for a {arm.task.dim}-D task): the adaptive law "
+                "assumes square Jacobians J_i; use the PPC or computed-torque controller for redundant arms"
+            )
+        if ctx.trajectory is None:
+            raise ValueError(f"agent {ctx.index}: the adaptive controller needs a desired trajectory")
+        self.ctx, self.g = ctx, gains
+        self.task = arm.task
+        self.data = arm.create_data()
+        self.kp = np.broadcast_to(np.asarray(gains.k_p, dtype=float), (3,)).copy()
+        self.kz = np.broadcast_to(np.asarray(gains.k_zeta, dtype=float), (3,)).copy()
+        self.Kv = np.diag(np.broadcast_to(np.asarray(gains.K_v, dtype=float), (self.task.dim,)))
+        self.theta_i = np.array(inertial_parameters(arm) if theta_i0 is None else theta_i0, dtype=float)
+        self.theta_O = np.array(ctx.obj.parameters() if theta_O0 is None else theta_O0, dtype=float)
+        k = self.task.dim
+        self.d_i = np.zeros(k) if gains.delta is not None else np.zeros(0)
+        self.d_O = np.zeros(k) if gains.delta is not None else np.zeros(0)
+        if gains.delta is not None and not isinstance(gains.delta, PaperDelta):
+            # user-given delta functions: sizes learnt at the first call
+            self.d_i = self.d_O = None
+        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
+        self.zO, self.zd = QuaternionTrack(), QuaternionTrack()
+        # (t_k, derivatives at t_k): integrated over [t_k, t_k+1] at the next call.
+        self._pending: tuple[float, tuple[np.ndarray, ...]] | None = None
+
+    # --- pieces, public for tests and for users who build their own loop -------
+
+    def _deltas(self, t, q, dq, est) -> tuple[np.ndarray, np.ndarray]:
+        k = self.task.dim
+        dl = self.g.delta
+        if dl is None:
+            return np.zeros((k, 0)), np.zeros((k, 0))
+        if isinstance(dl, PaperDelta):
+            di = np.diag(paper_delta_agent(t, q, dq, dl.omega_i, dl.phase_i))
+            xn = object_pose_norm(self.task, est.X_WO.translation, est.X_WO.rotation, est.v_O, dl.object_norm)
+            dO = np.diag(paper_delta_object(t, xn, self.task.vec(est.v_O), dl.omega_O, dl.phase_O))
+            return di, dO
+        fi, fO = dl
+        return np.atleast_2d(fi(t, q, dq)), np.atleast_2d(fO(t, est.X_WO, est.v_O))
+
+    def _integrate(self, t: float) -> None:
+        """Explicit Euler: ``x(t_k+1) = x(t_k) + (t_k+1 - t_k) xdot(t_k)``."""
+        if self._pending is None:
+            return
+        t0, (dth_i, dth_O, dd_i, dd_O) = self._pending
+        h = t - t0
+        self.theta_i += h * dth_i
+        self.theta_O += h * dth_O
+        self.d_i += h * dd_i
+        self.d_O += h * dd_O
+        if self.g.projection is not None:
+            (lo_i, hi_i), (lo_O, hi_O) = self.g.projection
+            np.clip(self.theta_i, lo_i, hi_i, out=self.theta_i)
+            np.clip(self.theta_O, lo_O, hi_O, out=self.theta_O)
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
+        c, arm, d, P = self.ctx, self.ctx.arm, self.data, self.task
+        self._integrate(t)
+        est = estimate_object(arm, d, c.grasp, q, dq)
+        ds = c.trajectory.sample(t)
+        R = est.X_WO.rotation
+        z_d = self.zd.update(ds.R)
+        if self.zO.z is None and self.g.quaternion_sign == "nearest":
+            z_O = self.zO.update(R, reference=z_d)
+        else:
+            z_O = self.zO.update(R)
+        e6, v_f, vd_f, e_z = reference_velocity(est.X_WO.translation, est.v_O, z_O, ds, self.kp, self.kz, self.g.error)
+        e_vf = P.vec(est.v_O - v_f)
+        v_ri = P.vec(est.J_O @ v_f)
+        a_ri = P.vec(est.J_O @ vd_f + est.J_O_dot @ v_f)
+        Y_i = task_regressor(arm, d, q, dq, v_ri, a_ri)
+        Y_O = P.rows_of(object_regressor(R, est.v_O, v_f, vd_f, c.gravity_W))
+        delta_i, delta_O = self._deltas(t, q, dq, est)
+        if self.d_i is None:
+            self.d_i, self.d_O = np.zeros(delta_i.shape[1]), np.zeros(delta_O.shape[1])
+        J_M = P.mat(self.dist.block(t, R))
+        J_Oi = P.mat(est.J_O)
+        bracket = -P.vec(e6) + Y_O @ self.theta_O + delta_O @ self.d_O - self.Kv @ e_vf
+        u = Y_i @ self.theta_i + delta_i @ self.d_i + J_M @ bracket
+        if c.internal_wrench_O is not None:
+            u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
+        tau = task_jacobian(arm, d, q).T @ u
+        internals = {
+            "e_p": est.X_WO.translation - ds.p,
+            "e_zeta": e_z,
+            "e_vf": e_vf,
+            "u": u,
+            "theta_hat": self.theta_i.copy(),
+            "theta_O_hat": self.theta_O.copy(),
+            "d_hat": self.d_i.copy(),
+            "d_O_hat": self.d_O.copy(),
+        }
+        w = J_Oi @ e_vf
+        self._pending = (t, (
+            -self.g.gamma_i * (Y_i.T @ w),
+            -self.g.gamma_O * (Y_O.T @ e_vf),
+            -self.g.beta_i * (delta_i.T @ w),
+            -self.g.beta_O * (delta_O.T @ e_vf),
+        ))
+        return ControlOutput(tau, internals)

@@ -1,0 +1,180 @@
+"""Pieces every agent controller shares: its own object estimate, quaternion
+bookkeeping, the (failure-aware) load distribution and the redundancy term."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ..conventions import cross, quat_conjugate, quat_from_matrix, quat_product, skew
+from ..models.arm import ArmData, ArmModel, ee_jacobian, ee_jacobian_dot, ee_placement, nullspace_projector
+from ..models.grasp import (
+    CentroidConditionError,
+    Grasp,
+    LoadDistribution,
+    check_centroid_condition,
+    centroid_weights,
+    distribution_blocks,
+    grasp_jacobian,
+    grasp_jacobian_dot,
+    object_pose_from_ee,
+    object_twist_from_ee,
+)
+
+__all__ = [
+    "ObjectEstimate",
+    "estimate_object",
+    "QuaternionTrack",
+    "quaternion_error",
+    "quaternion_error_rate",
+    "AgentDistribution",
+    "redundancy_torque",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ObjectEstimate:
+    """What one agent infers about the object from its own ``(q_i, qdot_i)``.
+
+    ``X_WO`` pose, ``v_O`` twist ``[pdot; omega]`` (world, 6-D), ``p_EO_W``
+    (O from E, world axes), ``J`` (6 x n) its end-effector Jacobian and
+    ``J_O``, ``J_O_dot`` the 6x6 grasp Jacobian and its derivative.
+    """
+
+    X_WO: pin.SE3
+    v_O: np.ndarray
+    p_EO_W: np.ndarray
+    J: np.ndarray
+    J_O: np.ndarray
+    J_O_dot: np.ndarray
+
+
+def estimate_object(arm: ArmModel, data: ArmData, grasp: Grasp, q: np.ndarray, dq: np.ndarray) -> ObjectEstimate:
+    X_WE = ee_placement(arm, data, q)
+    X_WO = object_pose_from_ee(X_WE, grasp)
+    J = ee_jacobian(arm, data, q)
+    p = X_WO.rotation @ grasp.p_EO_O
+    v_O = object_twist_from_ee(J @ dq, p)
+    return ObjectEstimate(X_WO, v_O, p, J, grasp_jacobian(p), grasp_jacobian_dot(p, v_O[3:]))
+
+
+class QuaternionTrack:
+    """A quaternion kept continuous in sign along a run.
+
+    ``z`` and ``-z`` are one rotation; the controllers' errors are not
+    invariant under that flip, so each agent keeps its own sequence
+    continuous. The first sample is canonical (``w >= 0``) unless a
+    reference is given, in which case the sign nearest the reference is taken.
+    """
+
+    def __init__(self) -> None:
+        self.z: np.ndarray | None = None
+
+    def update(self, R: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        z = quat_from_matrix(R)
+        ref = self.z if self.z is not None else reference
+        if ref is not None and z @ ref < 0:
+            z = -z
+        self.z = z
+        return z
+
+
+def quaternion_error(z_d: np.ndarray, z_O: np.ndarray) -> np.ndarray:
+    """``e_zeta = z_d (x) z_O^+ = [e_phi, e_eps]`` (paper eq. quat_error)."""
+    return quat_product(z_d, quat_conjugate(z_O))
+
+
+def quaternion_error_rate(e_zeta: np.ndarray, omega_O: np.ndarray, omega_d: np.ndarray) -> np.ndarray:
+    """``[e_phi_dot, e_eps_dot]`` from eq. (error_dynamics) with world-frame rates."""
+    e_phi, e_eps = e_zeta[0], e_zeta[1:]
+    e_w = omega_O - omega_d
+    phid = 0.5 * e_eps @ e_w
+    epsd = -0.5 * (e_phi * np.eye(3) + skew(e_eps)) @ e_w - skew(e_eps) @ omega_d
+    return np.concatenate(([phid], epsd))
+
+
+class AgentDistribution:
+    """Agent ``index``'s load-distribution block ``J_Mi``, aware of announced failures.
+
+    After an announced failure time the agent recomputes its block over the
+    surviving agents (the paper's Remark on decentralization): Erhart-Hirche
+    with the same ``m*`` if the centroid condition still holds, else with
+    weights from :func:`centroid_weights`, else Moore-Penrose.
+    """
+
+    def __init__(
+        self,
+        index: int,
+        distribution: LoadDistribution,
+        p_EO_O: Sequence[np.ndarray],
+        failures: Sequence[tuple[float, int]] = (),
+        update_on_failure: bool = True,
+    ):
+        self.index = index
+        self.base = distribution
+        self.p = [np.asarray(p, dtype=float) for p in p_EO_O]
+        self.failures = sorted(failures) if update_on_failure else []
+        self._cache: dict[frozenset, tuple[LoadDistribution, list[int]]] = {}
+
+    def _for(self, failed: frozenset) -> tuple[LoadDistribution, list[int]]:
+        if failed not in self._cache:
+            alive = [j for j in range(len(self.p)) if j not in failed]
+            d = self.base
+            if not failed:
+                self._cache[failed] = (d, alive)
+                return self._cache[failed]
+            m = d.m_star[alive]
+            Js = d.J_star[alive]
+            offs = [self.p[j] for j in alive]
+            method = d.method
+            if method == "erhart_hirche":
+                try:
+                    check_centroid_condition(m, offs, d.tol)
+                except CentroidConditionError:
+                    try:
+                        m = centroid_weights(offs) * float(np.mean(m))
+                        log.info("agent %d: new m* %s after failures %s", self.index, m, sorted(failed))
+                    except CentroidConditionError:
+                        method = "moore_penrose"
+                        log.info("agent %d: Moore-Penrose shares after failures %s", self.index, sorted(failed))
+            self._cache[failed] = (LoadDistribution.create(m, Js, offs, method, d.tol), alive)
+        return self._cache[failed]
+
+    def block(self, t: float, R_WO: np.ndarray) -> np.ndarray:
+        """``J_Mi`` (6x6) at time ``t`` (s) and object orientation ``R_WO``."""
+        failed = frozenset(j for (tf, j) in self.failures if tf <= t + 1e-12)
+        if self.index in failed:
+            return np.zeros((6, 6))
+        dist, alive = self._for(failed)
+        return distribution_blocks(dist, R_WO, [self.p[j] for j in alive])[alive.index(self.index)]
+
+    def all_blocks(self, t: float, R_WO: np.ndarray) -> list[np.ndarray]:
+        """Every agent's block (zeros for failed ones); used for the internal-wrench term."""
+        failed = frozenset(j for (tf, j) in self.failures if tf <= t + 1e-12)
+        dist, alive = self._for(failed)
+        blocks = distribution_blocks(dist, R_WO, [self.p[j] for j in alive])
+        out = [np.zeros((6, 6)) for _ in self.p]
+        for k, j in enumerate(alive):
+            out[j] = blocks[k]
+        return out
+
+
+def redundancy_torque(
+    arm: ArmModel, data: ArmData, q: np.ndarray, dq: np.ndarray, k_posture: float, k_damping: float,
+    q_posture: np.ndarray | None = None,
+) -> np.ndarray:
+    """Null-space torque ``N^T tau_0``, ``tau_0 = -k_posture (q - q_posture) - k_damping qdot``.
+
+    Zero for square arms. ``N^T = I - J^T J^{+T}`` does no work on the task twist.
+    """
+    if not arm.is_redundant:
+        return np.zeros(arm.nv)
+    qp = arm.home() if q_posture is None else q_posture
+    tau0 = -k_posture * pin.difference(arm.model, qp, q) - k_damping * dq
+    return nullspace_projector(arm, data, q).T @ tau0

@@ -1,0 +1,231 @@
+"""The paper's prescribed-performance controller (Section "Prescribed Performance
+Control"), per agent, with NOTES.md errata 6 to 8 applied.
+
+Pose error ``e_s = x_O - x_d`` (angles wrapped to (-pi, pi], erratum 6) in
+the task coordinates, funnels ``rho_k(t) = A_k exp(-l_k t) + rho_inf_k``:
+
+    xi_s = e_s / rho_s,  eps_s = ln((1 + xi_s) / (1 - xi_s)),  r_s = 2 / (1 - xi_s^2)
+    v_r = -g_s J_O(eta_O)^-1 rho_s^-1 r_s eps_s          (erratum 7: J_O at eta_O)
+    e_v = v_O - v_r,  xi_v = e_v / rho_v,  eps_v, r_v likewise
+    u_i = -g_v J_Mi rho_v^-1 r_v eps_v,   tau_i = J_i^T u_i (+ null-space term)
+
+The controller refuses to start when an initial error is not strictly inside
+its funnel or, for spatial tasks, when ``max |theta_d| + rho_theta(0) >=
+pi/2`` (Step I-a); it stops the run (``FunnelViolation``) with time,
+coordinate and ratio ``|e| / rho`` if a funnel is left. It never clips.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
+
+import numpy as np
+
+from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, rpy_from_matrix, wrap_angle
+from ..models.arm import task_jacobian
+from ..models.task import TaskSpace
+from .base import AgentContext, ControllerStop, ControlOutput
+from .baselines import internal_wrench_term
+from .common import AgentDistribution, estimate_object, redundancy_torque
+
+__all__ = [
+    "Funnel",
+    "PPCGains",
+    "FunnelViolation",
+    "PPCController",
+    "pose_error",
+    "transformed_error",
+    "reference_velocity",
+    "reference_velocity_dot",
+    "paper_ppc_gains",
+    "earlier_ppc_gains",
+]
+
+
+class FunnelViolation(ControllerStop):
+    """An error reached or left its funnel (``|e_k| >= rho_k``)."""
+
+
+@dataclass(frozen=True)
+class Funnel:
+    """``rho(t) = (base + value) exp(-decay t) + rho_inf``.
+
+    ``start`` picks ``base``: ``"given"`` (0: the amplitude is ``value``),
+    ``"abs"`` (``|e_k(0)|``, per coordinate, as in the paper's simulation) or
+    ``"norm"`` (``||e(0)||``, the paper's Step II-a ``rho_v0 = ||e_v(0)|| + alpha``
+    is ``value = alpha - rho_inf``).
+    """
+
+    value: float
+    decay: float
+    rho_inf: float
+    start: Literal["given", "abs", "norm"] = "given"
+
+    def amplitude(self, e0_k: float, e0_norm: float) -> float:
+        base = {"given": 0.0, "abs": abs(e0_k), "norm": e0_norm}[self.start]
+        return base + self.value
+
+
+@dataclass(frozen=True)
+class PPCGains:
+    """Gains, one pose funnel and one velocity funnel per task coordinate,
+    the horizon (s) over which the pitch condition is checked, and the
+    null-space posture/damping gains used by redundant arms."""
+
+    g_s: float
+    g_v: float
+    funnels_s: Sequence[Funnel]
+    funnels_v: Sequence[Funnel]
+    pitch_horizon: float = 60.0
+    k_posture: float = 10.0
+    k_damping: float = 2.0
+
+
+def paper_ppc_gains(task: TaskSpace, g_s: float = 0.005, g_v: float = 10.0) -> PPCGains:
+    """The simulation section's PPC: ``rho_s = (|e_s(0)| + 0.09) e^-0.5t + 0.01``,
+    ``rho_v = (|e_v(0)| + 0.95) e^-0.5t + 0.05``, ``g_s = 0.005``, ``g_v = 10``."""
+    k = task.dim
+    return PPCGains(g_s, g_v, [Funnel(0.09, 0.5, 0.01, "abs")] * k, [Funnel(0.95, 0.5, 0.05, "abs")] * k)
+
+
+def earlier_ppc_gains(task: TaskSpace) -> PPCGains:
+    """The comparison PPC of the authors' earlier work: same law and funnels, ``g_s = 1``, ``g_v = 200``."""
+    return paper_ppc_gains(task, 1.0, 200.0)
+
+
+def pose_error(task: TaskSpace, p_O, R_O, p_d, eta_d) -> tuple[np.ndarray, np.ndarray]:
+    """``(e_s, eta_O)``: task coordinates of ``x_O - x_d``, angles wrapped (rad)."""
+    eta_O = rpy_from_matrix(R_O)
+    e6 = np.concatenate((p_O - p_d, wrap_angle(eta_O - eta_d)))
+    return task.vec(e6), eta_O
+
+
+def transformed_error(e: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(xi, eps, r)`` with ``xi = e/rho``, ``eps = ln((1+xi)/(1-xi))``, ``r = 2/(1-xi^2)``."""
+    xi = e / rho
+    return xi, np.log((1.0 + xi) / (1.0 - xi)), 2.0 / (1.0 - xi * xi)
+
+
+def _inv_JO(task: TaskSpace, eta_O: np.ndarray) -> np.ndarray:
+    """``J_O(eta_O)^-1 = diag(I3, T(eta_O))`` restricted to the task (k x k)."""
+    Ji = np.eye(6)
+    Ji[3:, 3:] = euler_rate_matrix(eta_O)
+    return task.mat(Ji)
+
+
+def reference_velocity(task, e_s, rho_s, eta_O, g_s) -> np.ndarray:
+    """``v_r = -g_s J_O(eta_O)^-1 rho_s^-1 r_s eps_s`` (task coordinates)."""
+    _, eps, r = transformed_error(e_s, rho_s)
+    return -g_s * _inv_JO(task, eta_O) @ (r * eps / rho_s)
+
+
+def reference_velocity_dot(task, e_s, rho_s, rho_s_dot, eta_O, v_O, xd_dot, g_s) -> np.ndarray:
+    """Exact ``d/dt v_r`` (task coordinates) along object twist ``v_O`` (6-D world) with
+    desired rates ``xd_dot`` (task coordinates of ``[pdot_d; eta_dot_d]``).
+
+    Uses ``e_s_dot = J_O(eta_O) v_O - xd_dot``, ``xi_dot = (e_dot - rho_dot xi) / rho``,
+    ``eps_dot = r xi_dot`` and ``r_dot = 4 xi xi_dot / (1 - xi^2)^2`` (erratum 8).
+    """
+    xi, eps, r = transformed_error(e_s, rho_s)
+    eta_dot = np.linalg.solve(euler_rate_matrix(eta_O), v_O[3:])
+    e_dot = task.vec(np.concatenate((v_O[:3], eta_dot))) - xd_dot
+    xi_dot = (e_dot - rho_s_dot * xi) / rho_s
+    eps_dot = r * xi_dot
+    r_dot = 4.0 * xi * xi_dot / (1.0 - xi * xi) ** 2
+    a = r * eps / rho_s
+    a_dot = (r_dot * eps + r * eps_dot) / rho_s - r * eps * rho_s_dot / rho_s**2
+    Td = euler_rate_matrix_dot(eta_O, eta_dot)
+    Jid = np.zeros((6, 6))
+    Jid[3:, 3:] = Td
+    return -g_s * (_inv_JO(task, eta_O) @ a_dot + task.mat(Jid) @ a)
+
+
+class PPCController:
+    """Agent controller implementing the prescribed-performance law. See the module docstring."""
+
+    def __init__(self, ctx: AgentContext, gains: PPCGains, update_on_failure: bool = True):
+        self.ctx, self.g = ctx, gains
+        self.task = ctx.arm.task
+        k = self.task.dim
+        if len(gains.funnels_s) != k or len(gains.funnels_v) != k:
+            raise ValueError(f"PPC: need {k} pose and {k} velocity funnels, one per task coordinate")
+        for f in list(gains.funnels_s) + list(gains.funnels_v):
+            if not (f.decay > 0 and f.rho_inf > 0 and f.value >= 0):
+                raise ValueError(f"PPC funnel {f}: decay and rho_inf must be positive, value non-negative")
+        if ctx.trajectory is None:
+            raise ValueError(f"agent {ctx.index}: the PPC controller needs a desired trajectory")
+        self.data = ctx.arm.create_data()
+        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
+        self.A_s = self.A_v = None
+        self.l_s = np.array([f.decay for f in gains.funnels_s])
+        self.l_v = np.array([f.decay for f in gains.funnels_v])
+        self.inf_s = np.array([f.rho_inf for f in gains.funnels_s])
+        self.inf_v = np.array([f.rho_inf for f in gains.funnels_v])
+
+    def rho(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Pose and velocity funnels at ``t`` (available after the first call)."""
+        return self.A_s * np.exp(-self.l_s * t) + self.inf_s, self.A_v * np.exp(-self.l_v * t) + self.inf_v
+
+    def _start(self, t0: float, e_s: np.ndarray, e_v_of) -> None:
+        g, names = self.g, self.task.coordinate_names
+        n_s = float(np.linalg.norm(e_s))
+        self.A_s = np.array([f.amplitude(e, n_s) for f, e in zip(g.funnels_s, e_s)])
+        rho_s0 = self.A_s + self.inf_s
+        for k, (e, r) in enumerate(zip(e_s, rho_s0)):
+            if not abs(e) < r:
+                raise FunnelViolation(
+                    f"agent {self.ctx.index}: initial pose error e_s[{names[k]}] = {e:.6g} is not strictly inside "
+                    f"its funnel rho = {r:.6g} (ratio {abs(e) / r:.4f}); enlarge rho_s(0) for {names[k]} "
+                    "or start closer to the desired pose", t0, f"e_s[{names[k]}]", abs(e) / r)
+        if self.task.is_spatial:
+            ts = np.linspace(0.0, g.pitch_horizon, int(g.pitch_horizon * 20) + 1)
+            theta_bar = max(abs(self.ctx.trajectory.sample(t).eta[1]) for t in ts)
+            k_th = self.task.coordinate_names.index("pitch")
+            if theta_bar + rho_s0[k_th] >= np.pi / 2:
+                raise FunnelViolation(
+                    f"agent {self.ctx.index}: PPC is ill-posed: max |theta_d| = {theta_bar:.4f} rad plus "
+                    f"rho_theta(0) = {rho_s0[k_th]:.4f} rad reaches pi/2 (J_O singular); keep the desired "
+                    "pitch below pi/2 - rho_theta(0) or use the adaptive quaternion controller",
+                    t0, "theta_d", theta_bar + rho_s0[k_th])
+        self.A_v = np.zeros(len(self.l_v))  # provisional, to evaluate v_r(0)
+        e_v = e_v_of(rho_s0)
+        n_v = float(np.linalg.norm(e_v))
+        self.A_v = np.array([f.amplitude(e, n_v) for f, e in zip(g.funnels_v, e_v)])
+        rho_v0 = self.A_v + self.inf_v
+        for k, (e, r) in enumerate(zip(e_v, rho_v0)):
+            if not abs(e) < r:
+                raise FunnelViolation(
+                    f"agent {self.ctx.index}: initial velocity error e_v[{names[k]}] = {e:.6g} is not strictly "
+                    f"inside its funnel rho = {r:.6g}; enlarge rho_v(0)", t0, f"e_v[{names[k]}]", abs(e) / r)
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
+        c, arm, d, P, g = self.ctx, self.ctx.arm, self.data, self.task, self.g
+        est = estimate_object(arm, d, c.grasp, q, dq)
+        ds = c.trajectory.sample(t)
+        R = est.X_WO.rotation
+        e_s, eta_O = pose_error(P, est.X_WO.translation, R, ds.p, ds.eta)
+        v_O = P.vec(est.v_O)
+        if self.A_s is None:
+            self._start(t, e_s, lambda rho_s0: v_O - reference_velocity(P, e_s, rho_s0, eta_O, g.g_s))
+        rho_s, rho_v = self.rho(t)
+        names = P.coordinate_names
+        ratio_s = np.abs(e_s) / rho_s
+        if np.any(ratio_s >= 1.0):
+            k = int(np.argmax(ratio_s))
+            raise FunnelViolation(f"agent {c.index}: pose error e_s[{names[k]}] left its funnel at t = {t:.4f} s "
+                                  f"(|e|/rho = {ratio_s[k]:.4f})", t, f"e_s[{names[k]}]", float(ratio_s[k]))
+        v_r = reference_velocity(P, e_s, rho_s, eta_O, g.g_s)
+        e_v = v_O - v_r
+        ratio_v = np.abs(e_v) / rho_v
+        if np.any(ratio_v >= 1.0):
+            k = int(np.argmax(ratio_v))
+            raise FunnelViolation(f"agent {c.index}: velocity error e_v[{names[k]}] left its funnel at t = {t:.4f} s "
+                                  f"(|e|/rho = {ratio_v[k]:.4f})", t, f"e_v[{names[k]}]", float(ratio_v[k]))
+        _, eps_v, r_v = transformed_error(e_v, rho_v)
+        J_M = P.mat(self.dist.block(t, R))
+        u = -g.g_v * J_M @ (r_v * eps_v / rho_v)
+        if c.internal_wrench_O is not None:
+            u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
+        tau = task_jacobian(arm, d, q).T @ u + redundancy_torque(arm, d, q, dq, g.k_posture, g.k_damping)
+        return ControlOutput(tau, {"e_s": e_s, "rho_s": rho_s, "e_v": e_v, "rho_v": rho_v, "v_r": v_r, "u": u})
