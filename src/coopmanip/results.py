@@ -49,7 +49,8 @@ class Event:
 
     ``kind`` is a short tag (``agent_failure``, ``controller_stop``,
     ``constraint_drift``, ``non_finite``, ...); ``agent`` is -1 when not tied
-    to one agent; ``value`` the offending number when there is one (else None).
+    to one agent; ``value`` the offending number when there is one (else None);
+    ``quantity`` what it measures (e.g. ``e_s[yaw]`` for a funnel ratio).
     """
 
     time: float
@@ -57,14 +58,15 @@ class Event:
     message: str
     agent: int = -1
     value: float | None = None
+    quantity: str = ""
 
     def to_dict(self) -> dict:
         return {"time": self.time, "kind": self.kind, "message": self.message, "agent": self.agent,
-                "value": self.value}
+                "value": self.value, "quantity": self.quantity}
 
     @staticmethod
     def from_dict(d: dict) -> "Event":
-        return Event(d["time"], d["kind"], d["message"], d.get("agent", -1), d.get("value"))
+        return Event(d["time"], d["kind"], d["message"], d.get("agent", -1), d.get("value"), d.get("quantity", ""))
 
 
 @dataclass

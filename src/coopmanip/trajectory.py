@@ -17,7 +17,14 @@ import pinocchio as pin
 
 from .conventions import euler_rate_matrix, euler_rate_matrix_dot, matrix_from_rpy, quat_from_matrix
 
-__all__ = ["DesiredState", "Trajectory", "ConstantPose", "EulerSinusoid", "paper_simulation_trajectory"]
+__all__ = [
+    "DesiredState",
+    "Trajectory",
+    "ConstantPose",
+    "EulerSinusoid",
+    "MinimumJerkWaypoints",
+    "paper_simulation_trajectory",
+]
 
 
 @dataclass(frozen=True)
@@ -107,3 +114,38 @@ def paper_simulation_trajectory(pitch_amplitude: float) -> EulerSinusoid:
         omega=np.array([0.5, 0.5, 0.5, 0.5, 0.25, 0.5]),
         phase=np.array([0.0, h, 0.0, h, 0.0, h]),
     )
+
+
+@dataclass(frozen=True)
+class MinimumJerkWaypoints:
+    """Rest-to-rest minimum-jerk segments through waypoints.
+
+    ``times`` (s, increasing), ``positions`` (m) and ``rpy`` (rad) per waypoint;
+    between waypoints ``x = x_i + (x_i+1 - x_i) s(tau)``,
+    ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``. Angles are interpolated along the
+    wrapped difference. Before the first and after the last time the pose is held.
+    """
+
+    times: tuple[float, ...]
+    positions: tuple[tuple[float, float, float], ...]
+    rpy: tuple[tuple[float, float, float], ...]
+
+    def sample(self, t: float) -> DesiredState:
+        from .conventions import wrap_angle
+
+        ts = np.asarray(self.times, dtype=float)
+        X = np.hstack((np.asarray(self.positions, float), np.asarray(self.rpy, float)))
+        z = np.zeros(6)
+        if t <= ts[0] or t >= ts[-1]:
+            x = X[0] if t <= ts[0] else X[-1]
+            return _state(t, x[:3], z[:3], z[:3], x[3:], z[3:], z[3:])
+        i = int(np.searchsorted(ts, t, side="right") - 1)
+        T = ts[i + 1] - ts[i]
+        tau = (t - ts[i]) / T
+        d = X[i + 1] - X[i]
+        d[3:] = wrap_angle(d[3:])
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        sd = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        sdd = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+        x, xd, xdd = X[i] + d * s, d * sd, d * sdd
+        return _state(t, x[:3], xd[:3], xdd[:3], x[3:], xd[3:], xdd[3:])

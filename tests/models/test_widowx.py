@@ -18,9 +18,10 @@ def test_planar_arm_matches_the_facts(planar):
     p = PlanarWidowXParameters()
     m = planar.model
     masses = [m.inertias[j].mass for j in range(1, 4)]
-    assert np.allclose(masses, np.add(p.link_mass, p.rotor_mass))
-    # Link 2: rod CoM at l2/2 plus rotor point mass at l2.
-    c2 = (p.link_mass[1] * p.l2 / 2 + p.rotor_mass[1] * p.l2) / masses[1]
+    # Link i carries the servo of joint i+1 at its distal end; link 3 carries none.
+    assert np.allclose(masses, np.add(p.link_mass, [p.rotor_mass[1], p.rotor_mass[2], 0.0]))
+    # Link 2: rod CoM at l2/2 plus the joint-3 servo at l2.
+    c2 = (p.link_mass[1] * p.l2 / 2 + p.rotor_mass[2] * p.l2) / masses[1]
     assert np.isclose(m.inertias[2].lever[0], c2)
     d = planar.create_data()
     # Stretched out along x at q = 0: reach = |L1| along the offset, then l2, then l_ee.

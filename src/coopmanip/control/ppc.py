@@ -23,7 +23,6 @@ from typing import Literal, Sequence
 import numpy as np
 
 from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, rpy_from_matrix, wrap_angle
-from ..models.arm import task_jacobian
 from ..models.task import TaskSpace
 from .base import AgentContext, ControllerStop, ControlOutput
 from .baselines import internal_wrench_term
@@ -172,8 +171,11 @@ class PPCController:
         n_s = float(np.linalg.norm(e_s))
         self.A_s = np.array([f.amplitude(e, n_s) for f, e in zip(g.funnels_s, e_s)])
         rho_s0 = self.A_s + self.inf_s
+        # Within 1e-9 (relative) of the boundary counts as on it: the initial pose
+        # comes from kinematics and carries round-off of that order.
+        on_edge = 1.0 - 1e-9
         for k, (e, r) in enumerate(zip(e_s, rho_s0)):
-            if not abs(e) < r:
+            if not abs(e) < r * on_edge:
                 raise FunnelViolation(
                     f"agent {self.ctx.index}: initial pose error e_s[{names[k]}] = {e:.6g} is not strictly inside "
                     f"its funnel rho = {r:.6g} (ratio {abs(e) / r:.4f}); enlarge rho_s(0) for {names[k]} "
@@ -194,10 +196,11 @@ class PPCController:
         self.A_v = np.array([f.amplitude(e, n_v) for f, e in zip(g.funnels_v, e_v)])
         rho_v0 = self.A_v + self.inf_v
         for k, (e, r) in enumerate(zip(e_v, rho_v0)):
-            if not abs(e) < r:
+            if not abs(e) < r * on_edge:
                 raise FunnelViolation(
                     f"agent {self.ctx.index}: initial velocity error e_v[{names[k]}] = {e:.6g} is not strictly "
-                    f"inside its funnel rho = {r:.6g}; enlarge rho_v(0)", t0, f"e_v[{names[k]}]", abs(e) / r)
+                    f"inside its funnel rho = {r:.6g} (ratio {abs(e) / r:.4f}); enlarge rho_v(0) for {names[k]}",
+                    t0, f"e_v[{names[k]}]", abs(e) / r)
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
         c, arm, d, P, g = self.ctx, self.ctx.arm, self.data, self.task, self.g
@@ -227,5 +230,5 @@ class PPCController:
         u = -g.g_v * J_M @ (r_v * eps_v / rho_v)
         if c.internal_wrench_O is not None:
             u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
-        tau = task_jacobian(arm, d, q).T @ u + redundancy_torque(arm, d, q, dq, g.k_posture, g.k_damping)
+        tau = P.rows_of(est.J).T @ u + redundancy_torque(arm, d, q, dq, g.k_posture, g.k_damping)
         return ControlOutput(tau, {"e_s": e_s, "rho_s": rho_s, "e_v": e_v, "rho_v": rho_v, "v_r": v_r, "u": u})

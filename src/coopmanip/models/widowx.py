@@ -9,8 +9,9 @@ Assumptions where the facts stop (also in docs/models.md):
     "across" offset is along local z;
   * each link's centre of mass is at half its length, its inertia about the
     centre of mass is ``m L^2 / 12`` about y and z (a slender rod), ~0 about x;
-  * rotor mass i is a point mass at the distal end of link i (the servo that
-    drives the next joint, the last one being the gripper servo);
+  * rotor mass i belongs to the servo of joint i, which sits at joint i: a
+    point mass at the distal end of link i-1 (the first one sits on the base
+    and loads nothing);
   * reflected rotor inertias are the joints' armature;
   * the end-effector frame ``ee`` is 0.16036 m along link 3 (gripper included),
     the value the authors' Jacobian uses; link 3's own length is 0.15036 m.
@@ -38,7 +39,8 @@ class PlanarWidowXParameters:
     armature: tuple[float, float, float] = (0.0154, 0.0154, 0.0076)
     effort: tuple[float, float, float] = (3.0, 1.25, 1.25)
     velocity: tuple[float, float, float] = (6.0, 6.0, 6.0)
-    position_limit: float = 2.6
+    # MX-series servos turn 360 deg in joint mode; 0.04 rad kept as margin.
+    position_limit: float = 3.1
 
 
 def _segments(p: PlanarWidowXParameters) -> list[np.ndarray]:
@@ -51,17 +53,17 @@ def _segments(p: PlanarWidowXParameters) -> list[np.ndarray]:
 
 
 def planar_widowx_link_inertias(p: PlanarWidowXParameters = PlanarWidowXParameters()) -> list[pin.Inertia]:
-    """Spatial inertia of each link (rod + distal rotor point mass), in the link frame."""
+    """Spatial inertia of each link (rod + the next servo as a distal point mass), in the link frame."""
     out = []
     seg = _segments(p)
-    distal = [seg[0], seg[1], np.array([p.l_ee, 0.0, 0.0])]
     for i in range(3):
         L = float(np.linalg.norm(seg[i]))
         m = p.link_mass[i]
         rod = m * L**2 / 12.0
-        I_rod = pin.Inertia(m, 0.5 * seg[i], np.diag([1e-7, rod, rod]))
-        I_rot = pin.Inertia(p.rotor_mass[i], distal[i], np.zeros((3, 3)))
-        out.append(I_rod + I_rot)
+        I = pin.Inertia(m, 0.5 * seg[i], np.diag([1e-7, rod, rod]))
+        if i + 1 < 3:  # the next joint's servo rides at this link's distal end
+            I = I + pin.Inertia(p.rotor_mass[i + 1], seg[i], np.zeros((3, 3)))
+        out.append(I)
     return out
 
 

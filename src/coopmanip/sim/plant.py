@@ -17,6 +17,7 @@ State: ``q`` (plant nq) and ``v`` (plant nv). Agent i's joints are
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -37,6 +38,7 @@ __all__ = [
     "PlantData",
     "PlantAcceleration",
     "build_plant",
+    "true_arm",
     "object_pose",
     "object_twist",
     "consistent_state",
@@ -131,6 +133,24 @@ def set_active_grasps(plant: PlantModel, data: PlantData, active: Sequence[bool]
     pin.initConstraintDynamics(plant.model, data.pin_data, cms, cds)
 
 
+def true_arm(arm: ArmModel, truth: ArmTruth, index: int = 0) -> ArmModel:
+    """A copy of ``arm`` with the true inertias (``link_mass_scale``) and armature.
+
+    Friction is not part of the returned model (the plant adds it).
+    """
+    m = pin.Model(arm.model)
+    nb = m.njoints - 1
+    scale = np.broadcast_to(np.asarray(truth.link_mass_scale, dtype=float), (nb,))
+    if np.any(scale <= 0):
+        raise ValueError(f"agent {index}: link_mass_scale must be positive")
+    for j in range(1, m.njoints):
+        I = m.inertias[j]
+        m.inertias[j] = pin.Inertia(I.mass * scale[j - 1], I.lever, I.inertia * scale[j - 1])
+    if truth.armature is not None:
+        m.armature = np.asarray(truth.armature, dtype=float)
+    return dataclasses.replace(arm, model=m)
+
+
 def _per_dof(x, n: int, what: str) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
@@ -157,14 +177,7 @@ def build_plant(
     model = pin.Model()
     q_sl, v_sl, visc, coul, smooth, armature = [], [], [], [], [], []
     for i, (arm, tr) in enumerate(zip(arms, truths)):
-        m = pin.Model(arm.model)
-        nb = m.njoints - 1
-        scale = np.broadcast_to(np.asarray(tr.link_mass_scale, dtype=float), (nb,))
-        if np.any(scale <= 0):
-            raise ValueError(f"agent {i}: link_mass_scale must be positive")
-        for j in range(1, m.njoints):
-            I = m.inertias[j]
-            m.inertias[j] = pin.Inertia(I.mass * scale[j - 1], I.lever, I.inertia * scale[j - 1])
+        m = pin.Model(true_arm(arm, tr, i).model)
         for j in range(1, m.njoints):
             m.names[j] = f"a{i}/{m.names[j]}"
         for k in range(len(m.frames)):

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..control.base import ControllerStop, ControlOutput
 from ..conventions import quat_from_matrix, quat_wxyz_from_xyzw
+from ..models.arm import SingularConfigurationError
 from ..models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
 from ..results import AgentRecord, Event, SimulationResult
 from .disturbances import Disturbance
@@ -60,8 +61,9 @@ class SimulationConfig:
     ``dt`` integration step (s); ``control_rate`` (Hz, default ``1/dt``) must
     make the control period a whole number of steps. ``torque_limits``: one
     array per agent (N m); default the URDF effort limits. ``log_every``:
-    record every n-th step. ``drift_tolerance``: a constraint residual above
-    it (m or rad) is reported.
+    record every n-th step (every step while ``t < log_dense_until``, s). ``drift_tolerance``: a constraint residual above
+    it (m or rad) is reported. ``saturate=False`` records the limits but applies
+    the commands unclipped (the paper's comparison PPC ignores input bounds).
     """
 
     duration: float
@@ -74,6 +76,8 @@ class SimulationConfig:
     failures: Sequence[AgentFailure] = ()
     log_every: int = 1
     drift_tolerance: float = 1e-6
+    saturate: bool = True
+    log_dense_until: float = 0.0
 
     def control_every(self) -> int:
         rate = self.control_rate if self.control_rate is not None else 1.0 / self.dt
@@ -176,7 +180,10 @@ def simulate(
     failed = [None] * N  # None or mode
     pending = sorted(config.failures, key=lambda f: f.time)
 
-    T = (n_steps + config.log_every - 1) // config.log_every
+    def logged(k: int) -> bool:
+        return k % config.log_every == 0 or k * dt < config.log_dense_until
+
+    T = sum(1 for k in range(n_steps) if logged(k))
     L = {
         "time": np.zeros(T),
         "p": np.zeros((T, 3)),
@@ -244,10 +251,16 @@ def simulate(
                     if not np.all(np.isfinite(tc)):
                         raise ControllerStop(f"agent {i}: non-finite torque command at t = {t:.4f} s", t, "tau_cmd")
                     tau_cmd[i] = tc
-                    tau_app[i] = np.clip(tc, -limits[i], limits[i])
+                    tau_app[i] = np.clip(tc, -limits[i], limits[i]) if config.saturate else tc
             except ControllerStop as e:
-                events.append(Event(e.time, "controller_stop", str(e), i, e.value))
+                events.append(Event(e.time, "controller_stop", str(e), i, e.value, e.quantity))
                 log.error("run stopped: %s", e)
+                status = "stopped"
+                break
+            except SingularConfigurationError as e:
+                msg = f"agent {i}: {e} at t = {t:.4f} s"
+                events.append(Event(t, "singular_configuration", msg, i))
+                log.error("run stopped: %s", msg)
                 status = "stopped"
                 break
         try:
@@ -258,7 +271,7 @@ def simulate(
             events.append(Event(t + dt, "non_finite", msg))
             status = "diverged"
             break
-        if k % config.log_every == 0:
+        if logged(k):
             X = object_pose(plant, q)
             L["time"][k_log] = t
             L["p"][k_log] = X.translation

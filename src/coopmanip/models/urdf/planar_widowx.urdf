@@ -6,7 +6,7 @@
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="2.6" effort="3.0" velocity="6.0"/>
+    <limit lower="-3.1" upper="3.1" effort="3.0" velocity="6.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link1">
@@ -21,14 +21,14 @@
     <child link="link2"/>
     <origin xyz="0.141924 0 -0.047767" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="2.6" effort="1.25" velocity="6.0"/>
+    <limit lower="-3.1" upper="3.1" effort="1.25" velocity="6.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link2">
     <inertial>
-      <origin xyz="0.120690517241 0 0" rpy="0 0 0"/>
-      <mass value="0.203"/>
-      <inertia ixx="1e-07" ixy="0" ixz="0" iyy="0.000317733766179" iyz="0" izz="0.000317733766179"/>
+      <origin xyz="0.111947256944 0 0" rpy="0 0 0"/>
+      <mass value="0.144"/>
+      <inertia ixx="1e-07" ixy="0" ixz="0" iyy="0.00027985870575" iyz="0" izz="0.00027985870575"/>
     </inertial>
   </link>
   <joint name="joint3" type="revolute">
@@ -36,14 +36,14 @@
     <child link="link3"/>
     <origin xyz="0.14203 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="2.6" effort="1.25" velocity="6.0"/>
+    <limit lower="-3.1" upper="3.1" effort="1.25" velocity="6.0"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="link3">
     <inertial>
-      <origin xyz="0.102477065637 0 0" rpy="0 0 0"/>
-      <mass value="0.259"/>
-      <inertia ixx="1e-07" ixy="0" ixz="0" iyy="0.00074081477377" iyz="0" izz="0.00074081477377"/>
+      <origin xyz="0.07518 0 0" rpy="0 0 0"/>
+      <mass value="0.176"/>
+      <inertia ixx="1e-07" ixy="0" ixz="0" iyy="0.0003315859008" iyz="0" izz="0.0003315859008"/>
     </inertial>
   </link>
   <joint name="ee_joint" type="fixed">
