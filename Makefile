@@ -1,11 +1,12 @@
-# Two entry points for a fresh clone: `make demo` (main job) and `make test`.
+# Two entry points for a fresh clone: `make reproduce` (the main job: the whole
+# paper into out/reproduce/) and `make test`.
 # Each creates the virtual environment .venv when it is missing or stale.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test clean
+.PHONY: reproduce demo test system-deps clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,10 +14,19 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
+OUT ?= out/reproduce
+
+reproduce: $(STAMP)
+	$(VENV)/bin/coopmanip reproduce --out $(OUT)
+
 demo: $(STAMP)
 	$(VENV)/bin/coopmanip demo
 
-test: $(STAMP)
+# System packages the tests need (headless Chromium for the report test); needs root.
+system-deps:
+	bash scripts/install-system-deps.sh
+
+test: system-deps $(STAMP)
 	$(PY) -m pytest -q
 
 clean:

@@ -54,7 +54,11 @@ def test_vf_dot_is_the_time_derivative_of_vf(rng, error):
         p, R = p0 + v_O[:3] * dt, pin.exp3(v_O[3:] * dt) @ R0
         z = quat_from_matrix(R)
         z = z if z @ quat_from_matrix(R0) > 0 else -z
-        return reference_velocity(p, v_O, z, traj.sample(t), kp, kz, error)
+        ds = traj.sample(t)
+        zd = ds.quat if ds.quat @ zd0 > 0 else -ds.quat
+        return reference_velocity(p, v_O, z, zd, ds, kp, kz, error)
+
+    zd0 = traj.sample(t0).quat
 
     _, _, vd_f, _ = vf_at(t0)
     fd = (vf_at(t0 + h)[1] - vf_at(t0 - h)[1]) / (2 * h)
@@ -218,3 +222,24 @@ def test_planar_experiment_arms(two_planar):
     assert r.status == "completed" and c["e_vf"].shape[1] == 3
     assert np.linalg.norm(c["e_p"][-1]) < 0.2 * np.linalg.norm(c["e_p"][0])
     assert np.linalg.norm(c["e_zeta"][-1, 1:]) < 0.2 * np.linalg.norm(c["e_zeta"][0, 1:])
+
+
+def test_error_stays_continuous_where_the_desired_quaternion_changes_sign():
+    """Desired yaw 179 deg + 3 deg sin(2t) crosses 180 deg, where the canonical quaternion (w >= 0)
+    of the desired rotation flips sign; the controller's error must not flip with it."""
+    arm = load_arm("ur5")
+    obj = box((0.2, 0.1, 0.05), 0.5)
+    g = Grasp(pin.SE3(pin.utils.rotate("x", np.pi), np.zeros(3)))
+    X_WO = pin.SE3(pin.utils.rotate("z", np.deg2rad(179)), np.array([0.45, 0.1, 0.3]))
+    plant = build_plant([arm], [g], obj)
+    q0, v0 = consistent_state(plant, X_WO)
+    traj = EulerSinusoid(np.r_[X_WO.translation, 0, 0, np.deg2rad(179)], np.r_[0, 0, 0, 0, 0, np.deg2rad(3)],
+                         np.full(6, 2.0), np.zeros(6))
+    assert traj.sample(0.0).quat[0] > 0 and traj.sample(0.785).quat[3] < 0  # the canonical sign did flip
+    dist = LoadDistribution.create([1.0], [1.0], [g.p_EO_O])
+    c = AdaptiveController(AgentContext(0, arm, g, [g.p_EO_O], dist, obj, trajectory=traj),
+                           AdaptiveGains(k_p=5, k_zeta=10, K_v=20))
+    r = simulate(plant, [c], q0, v0, SimulationConfig(1.5, log_every=10), trajectory=traj)
+    e_phi = r.agents[0].controller["e_zeta"][:, 0]
+    assert e_phi.min() > 0.999
+    assert np.abs(np.diff(r.object_twist[:, 5])).max() < 0.5  # no spin-up

@@ -81,15 +81,17 @@ class AdaptiveGains:
 
 
 def reference_velocity(
-    p_O, v_O, z_O, ds, k_p, k_zeta, error: str
+    p_O, v_O, z_O, z_d, ds, k_p, k_zeta, error: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(e6, v_f, vdot_f, e_zeta)`` of the adaptive law, all 6-D world quantities.
 
-    ``vdot_f`` is the exact time derivative of ``v_f`` along the motion with
-    object twist ``v_O``, from eq. (error_dynamics); checked by finite
-    differences in the tests.
+    ``z_O``, ``z_d``: object and desired quaternions, each kept continuous in
+    sign by the caller (``ds.quat`` is canonical, ``w >= 0``, and would flip the
+    error's sign where the desired rotation's ``w`` crosses zero). ``vdot_f`` is
+    the exact time derivative of ``v_f`` along the motion with object twist
+    ``v_O``, from eq. (error_dynamics); checked by finite differences in the tests.
     """
-    e_z = quaternion_error(ds.quat, z_O)
+    e_z = quaternion_error(z_d, z_O)
     e_p = p_O - ds.p
     e_rate = quaternion_error_rate(e_z, v_O[3:], ds.v[3:])
     if error == "quaternion":
@@ -176,7 +178,8 @@ class AdaptiveController:
             z_O = self.zO.update(R, reference=z_d)
         else:
             z_O = self.zO.update(R)
-        e6, v_f, vd_f, e_z = reference_velocity(est.X_WO.translation, est.v_O, z_O, ds, self.kp, self.kz, self.g.error)
+        e6, v_f, vd_f, e_z = reference_velocity(est.X_WO.translation, est.v_O, z_O, z_d, ds, self.kp, self.kz,
+                                                self.g.error)
         e_vf = P.vec(est.v_O - v_f)
         v_ri = P.vec(est.J_O @ v_f)
         a_ri = P.vec(est.J_O @ vd_f + est.J_O_dot @ v_f)

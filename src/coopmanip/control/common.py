@@ -120,7 +120,7 @@ class AgentDistribution:
         self.base = distribution
         self.p = [np.asarray(p, dtype=float) for p in p_EO_O]
         self.failures = sorted(failures) if update_on_failure else []
-        self._cache: dict[frozenset, tuple[LoadDistribution, list[int]]] = {}
+        self._cache: dict = {}
 
     def _for(self, failed: frozenset) -> tuple[LoadDistribution, list[int]]:
         if failed not in self._cache:
@@ -146,11 +146,36 @@ class AgentDistribution:
             self._cache[failed] = (LoadDistribution.create(m, Js, offs, method, d.tol), alive)
         return self._cache[failed]
 
+    def _object_frame_block(self, failed: frozenset) -> np.ndarray | None:
+        """``B_i`` with ``J_Mi(R) = diag(R, R) B_i diag(R, R)^T``, when that holds.
+
+        With every ``J*_i`` a multiple of I3 all terms of ``J_Mi`` turn with the
+        object (``S(R p) = R S(p) R^T``), so the block is computed once in object
+        axes; this is ~10x cheaper per control step than rebuilding it.
+        """
+        key = ("object-frame", failed)
+        if key not in self._cache:
+            dist, alive = self._for(failed)
+            iso = all(np.allclose(J, J[0, 0] * np.eye(3)) for J in dist.J_star)
+            self._cache[key] = (
+                distribution_blocks(dist, np.eye(3), [self.p[j] for j in alive])[alive.index(self.index)]
+                if iso else None
+            )
+        return self._cache[key]
+
     def block(self, t: float, R_WO: np.ndarray) -> np.ndarray:
         """``J_Mi`` (6x6) at time ``t`` (s) and object orientation ``R_WO``."""
         failed = frozenset(j for (tf, j) in self.failures if tf <= t + 1e-12)
         if self.index in failed:
             return np.zeros((6, 6))
+        B = self._object_frame_block(failed)
+        if B is not None:
+            out = np.empty((6, 6))
+            out[:3, :3] = R_WO @ B[:3, :3] @ R_WO.T
+            out[:3, 3:] = R_WO @ B[:3, 3:] @ R_WO.T
+            out[3:, :3] = R_WO @ B[3:, :3] @ R_WO.T
+            out[3:, 3:] = R_WO @ B[3:, 3:] @ R_WO.T
+            return out
         dist, alive = self._for(failed)
         return distribution_blocks(dist, R_WO, [self.p[j] for j in alive])[alive.index(self.index)]
 

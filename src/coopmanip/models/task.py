@@ -32,6 +32,10 @@ class TaskSpace:
         P[np.arange(len(self.rows)), list(self.rows)] = 1.0
         P.setflags(write=False)
         object.__setattr__(self, "P", P)
+        # Index arrays built once: np.ix_ on every call costs more than the product.
+        r = np.asarray(self.rows)
+        object.__setattr__(self, "_r", r)
+        object.__setattr__(self, "_rr", np.ix_(r, r))
 
     @property
     def dim(self) -> int:
@@ -47,22 +51,21 @@ class TaskSpace:
 
     def vec(self, x6: np.ndarray) -> np.ndarray:
         """Project a 6-vector (twist, wrench) onto the task coordinates."""
-        return np.asarray(x6)[list(self.rows)]
+        return np.asarray(x6)[self._r]
 
     def lift(self, xk: np.ndarray) -> np.ndarray:
         """Embed task coordinates back into a 6-vector (zeros elsewhere)."""
         out = np.zeros(6)
-        out[list(self.rows)] = xk
+        out[self._r] = xk
         return out
 
     def mat(self, A6: np.ndarray) -> np.ndarray:
         """``P A P^T`` for a 6x6 operator."""
-        r = list(self.rows)
-        return np.asarray(A6)[np.ix_(r, r)]
+        return np.asarray(A6)[self._rr]
 
     def rows_of(self, A: np.ndarray) -> np.ndarray:
         """``P A`` for a 6 x n matrix (e.g. a Jacobian)."""
-        return np.asarray(A)[list(self.rows), :]
+        return np.asarray(A)[self._r, :]
 
 
 SPATIAL = TaskSpace("spatial", (0, 1, 2, 3, 4, 5))

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Install the system (Debian) packages the test suite needs: headless Chromium
+# for the report rendering test, and a font for it. Idempotent: does nothing
+# when everything is already there. Needs root (or sudo) and Debian's apt.
+set -euo pipefail
+
+say() { echo "install-system-deps: $*"; }
+die() { echo "install-system-deps: ERROR: $*" >&2; exit 1; }
+
+need=()
+if command -v chromium >/dev/null 2>&1; then
+    say "chromium found at $(command -v chromium)"
+else
+    need+=(chromium)
+fi
+# A font for text rendering (Chromium draws nothing legible without one).
+if command -v fc-list >/dev/null 2>&1 && [ -n "$(fc-list 2>/dev/null | head -n 1)" ]; then
+    say "fonts found"
+elif [ -e /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ]; then
+    say "fonts found (DejaVu)"
+else
+    need+=(fonts-dejavu-core)
+fi
+
+if [ ${#need[@]} -eq 0 ]; then
+    say "nothing to install"
+    exit 0
+fi
+
+if [ "$(id -u)" -eq 0 ]; then
+    SUDO=()
+elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+    SUDO=(sudo -n)
+else
+    die "missing ${need[*]}; run this script as root (or with password-less sudo), or install them yourself: apt-get install ${need[*]}"
+fi
+command -v apt-get >/dev/null 2>&1 || die "missing ${need[*]} and apt-get is not available (not Debian/Ubuntu); install them with your package manager"
+
+export DEBIAN_FRONTEND=noninteractive
+say "running: apt-get update"
+"${SUDO[@]}" apt-get update -q || die "apt-get update failed"
+say "running: apt-get install -y --no-install-recommends ${need[*]}"
+"${SUDO[@]}" apt-get install -y -q --no-install-recommends "${need[@]}" || die "apt-get install ${need[*]} failed"
+
+if [[ " ${need[*]} " == *" chromium "* ]]; then
+    command -v chromium >/dev/null 2>&1 || die "chromium was installed but is not on PATH"
+    say "installed $(chromium --version 2>/dev/null || echo chromium)"
+fi
+say "done"

@@ -1,0 +1,239 @@
+"""``coopmanip reproduce``: every built-in scenario, the paper's figures, and report.html
+with, per claim of the paper, our measured number and whether it holds.
+
+Each claim's criterion is stated in the report next to its verdict; a claim
+that does not hold is reported as such, with the measured value and the event
+that stopped the run, never tuned away.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from .cli import commit_output, discard_output, prepare_output, run_scenario
+from .results import SimulationResult
+from .scenario import builtin_scenarios, load_scenario
+
+__all__ = ["reproduce", "evaluate_claims"]
+
+log = logging.getLogger(__name__)
+
+SIM_ADAPTIVE, SIM_PPC, SIM_EARLIER = "paper-sim-adaptive", "paper-sim-ppc", "paper-sim-ppc-earlier"
+EXP_ADAPTIVE, EXP_PPC = "paper-exp-adaptive", "paper-exp-ppc"
+
+
+def _run_one(name: str, out: str, duration_scale: float) -> tuple[str, dict, int, float]:
+    logging.basicConfig(level=logging.ERROR)
+    scn, _ = load_scenario(name)
+    duration = None if duration_scale == 1.0 else scn.simulation.duration * duration_scale
+    t0 = time.perf_counter()
+    metrics, code = run_scenario(name, Path(out), duration, figures=True, progress=False)
+    return name, metrics, code, time.perf_counter() - t0
+
+
+def _stop_text(m: dict) -> str:
+    ev = [e for e in m.get("events", []) if e["kind"] in ("controller_stop", "non_finite", "singular_configuration")]
+    return f"; run {m['status']}: {ev[0]['message']}" if ev else ""
+
+
+def _pitch_ill_posed() -> tuple[bool, str]:
+    """The PPC scenario with the adaptive scenario's pitch amplitude pi/6 must be refused."""
+    from .check import check_scenario
+
+    scn, text = load_scenario(SIM_PPC)
+    traj = scn.trajectory
+    amp = list(traj.amplitude)
+    amp[4] = np.pi / 6
+    scn2 = scn.model_copy(update={"trajectory": traj.model_copy(update={"amplitude": tuple(amp)})})
+    rep = check_scenario(scn2, text, n_samples=50)
+    refused = (not rep.ok) and any("ill-posed" in p for p in rep.problems)
+    return refused, (rep.problems[0] if rep.problems else "accepted")
+
+
+def _grasp_offsets(res: SimulationResult) -> list[np.ndarray]:
+    """``p_EO_O`` of every agent from the result's ``grasp_position`` / ``grasp_quat_wxyz`` (X_EO)."""
+    from .conventions import matrix_from_quat
+
+    return [matrix_from_quat(np.asarray(a.attrs["grasp_quat_wxyz"])).T @ np.asarray(a.attrs["grasp_position"])
+            for a in res.agents]
+
+
+def _commanded_internal(res: SimulationResult, dist) -> float:
+    """Largest internal part ``|(I - G_M^+ G^T) u| / |u|`` of the stacked task-space commands."""
+    from .conventions import matrix_from_quat
+    from .models.grasp import distribution_matrix, grasp_matrix, internal_wrench_projector
+
+    if "u" not in res.agents[0].controller or res.agents[0].controller["u"].shape[1] != 6:
+        return float("nan")
+    p_EO_O = _grasp_offsets(res)
+    worst = 0.0
+    for s in range(0, len(res.time), max(1, len(res.time) // 200)):
+        R = matrix_from_quat(res.object_quat_wxyz[s])
+        G = grasp_matrix([R @ p for p in p_EO_O])
+        Pi = internal_wrench_projector(G, distribution_matrix(dist, R, p_EO_O))
+        u = np.concatenate([a.controller["u"][s] for a in res.agents])
+        worst = max(worst, float(np.abs(Pi @ u).max() / max(1e-12, np.abs(u).max())))
+    return worst
+
+
+def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dict], true_params: dict) -> list:
+    """The paper's claims with our numbers (``report.Claim`` objects)."""
+    from .report import Claim
+
+    C = []
+    m = metrics.get(SIM_ADAPTIVE)
+    if m and "max_position_error_m" in m:
+        ok = (m["status"] == "completed" and m["steady_position_error_m"] <= 0.1 * m["max_position_error_m"]
+              and m["steady_orientation_error_rad"] <= 0.1 * m["max_orientation_error_rad"])
+        C.append(Claim("Adaptive: the pose errors converge (simulation)",
+                       f"max / last-10% position error {m['max_position_error_m']:.3g} / {m['steady_position_error_m']:.3g} m, "
+                       f"orientation {m['max_orientation_error_rad']:.3g} / {m['steady_orientation_error_rad']:.3g} rad"
+                       + _stop_text(m), ok, "criterion: steady errors at most 10 % of the worst, run completed"))
+        r = results[SIM_ADAPTIVE]
+        norms = [np.linalg.norm(a.controller["theta_hat"], axis=1) for a in r.agents]
+        norm_O = np.linalg.norm(r.agents[0].controller["theta_O_hat"], axis=1)
+        growth = max([n.max() / n[0] for n in norms] + [norm_O.max() / norm_O[0]])
+        ok = bool(np.isfinite(growth) and growth < 10 and m["status"] == "completed")
+        C.append(Claim("Adaptive: the estimates stay bounded (simulation)",
+                       f"largest ||theta_hat(t)|| / ||theta_hat(0)|| over agents and the object: {growth:.3g}", ok,
+                       "criterion: finite and below 10 over the run"))
+        C.append(Claim("Adaptive: joint torques within 150 N m (simulation)",
+                       f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g}; against the URDF ratings "
+                       f"(28 N m wrists) {m['torque_ratio_urdf_max']:.3g}", m["torque_ratio_max"] <= 1.0,
+                       "commanded torques, before saturation"))
+    m = metrics.get(SIM_PPC)
+    if m and "max_position_error_m" in m:
+        inside = m["status"] == "completed" and (m["funnel_ratio_max"] or 2) < 1 and (m["velocity_funnel_ratio_max"] or 2) < 1
+        C.append(Claim("PPC: pose and velocity errors stay inside their funnels (simulation)",
+                       f"max |e|/rho pose {m['funnel_ratio_max']:.3g}, velocity {m['velocity_funnel_ratio_max']:.3g} "
+                       f"over {m['sim_time_s']:.3g} s" + _stop_text(m), inside,
+                       "sampled at 1 kHz; the theorem is continuous-time (see docs/reproduction.md)"))
+        C.append(Claim("PPC: joint torques within 150 N m (simulation)",
+                       f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s",
+                       m["torque_ratio_max"] <= 1.0 and m["status"] == "completed",
+                       "holds only over the simulated time when the run stopped early"))
+    me, mp = metrics.get(SIM_EARLIER), metrics.get(SIM_PPC)
+    if me and mp and SIM_EARLIER in results and SIM_PPC in results:
+        re_, rp = results[SIM_EARLIER], results[SIM_PPC]
+        first = re_.time <= 1e-3 + 1e-12
+        peak = max(float(np.abs(a.tau_cmd[first]).max()) for a in re_.agents)
+        C.append(Claim("Earlier PPC: torques peak above 150 N m in the first millisecond",
+                       f"peak |tau_cmd| over t in [0, 1 ms] = {peak:.4g} N m", peak > 150.0, ""))
+        t_end = min(re_.time[-1], rp.time[-1])
+
+        def iae(r):
+            sel = r.time <= t_end
+            e = np.abs(r.agents[0].controller["e_s"][sel])
+            return float(np.sum(np.linalg.norm(e, axis=1)[:-1] * np.diff(r.time[sel])))
+
+        a_e, a_p = iae(re_), iae(rp)
+        C.append(Claim("Earlier PPC: better transient (smaller pose error)",
+                       f"integral of ||e_s|| over [0, {t_end:.3g}] s: earlier {a_e:.4g}, this paper's {a_p:.4g}"
+                       + _stop_text(me), a_e < a_p, "compared over the time both runs lasted"))
+    refused, msg = _pitch_ill_posed()
+    m = metrics.get(SIM_ADAPTIVE)
+    adaptive_ok = bool(m and m["status"] == "completed")
+    C.append(Claim("PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not",
+                   f"PPC with pitch amplitude pi/6: {'refused' if refused else 'accepted'} ({msg}); adaptive with "
+                   f"pi/6: {m['status'] if m else 'not run'}", refused and adaptive_ok, ""))
+    for name, label in ((EXP_ADAPTIVE, "adaptive"), (EXP_PPC, "PPC")):
+        m = metrics.get(name)
+        if not m or "max_position_error_m" not in m:
+            continue
+        within = m["torque_ratio_max"] <= 1.0
+        if label == "PPC":
+            inside = m["status"] == "completed" and (m["funnel_ratio_max"] or 2) < 1 and (m["velocity_funnel_ratio_max"] or 2) < 1
+            C.append(Claim("Experiment (PPC): errors inside the funnels, torques within the motor limits",
+                           f"max |e|/rho pose {m['funnel_ratio_max']:.3g}, velocity {m['velocity_funnel_ratio_max']:.3g}; "
+                           f"max |tau_cmd|/limit {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s" + _stop_text(m),
+                           inside and within, "our planar model of the WidowX arms, 120 Hz control"))
+        else:
+            C.append(Claim("Experiment (adaptive): errors converge, torques within the motor limits",
+                           f"max / last-10% position error {m['max_position_error_m']:.3g} / "
+                           f"{m['steady_position_error_m']:.3g} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}"
+                           + _stop_text(m), within and m["status"] == "completed"
+                           and m["steady_position_error_m"] <= 0.5 * m["max_position_error_m"],
+                           "our planar model of the WidowX arms, 120 Hz control"))
+    if SIM_PPC in results:
+        from .models.grasp import LoadDistribution
+
+        scn, _ = load_scenario(SIM_PPC)
+        r = results[SIM_PPC]
+        d = scn.distribution
+        dist = LoadDistribution.create(d.m_star, d.J_star, _grasp_offsets(r), d.method)
+        ci = _commanded_internal(r, dist)
+        mm = metrics[SIM_PPC]
+        C.append(Claim("The load distribution creates no internal forces",
+                       f"internal part of the PPC's commands, relative: {ci:.2g}; measured grasp wrenches: internal "
+                       f"rms {mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)", ci < 1e-9,
+                       "criterion: (I - G_M^+ G^T) u = 0 for the distributed commands"))
+    return C
+
+
+def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0) -> int:
+    """Run everything into ``out``; returns the exit status (0 even when claims do not hold)."""
+    from .plots import earlier_torque_figure, ppc_figures
+    from .report import write_report
+
+    if jobs < 1:
+        from .cli import BadInput
+
+        raise BadInput(f"--jobs {jobs}: give at least 1")
+    staging = prepare_output(out)
+    t0 = time.perf_counter()
+    try:
+        names = builtin_scenarios()
+        metrics, codes, walls = {}, {}, {}
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            futs = [ex.submit(_run_one, n, str(staging / n), duration_scale) for n in names]
+            for f in as_completed(futs):
+                name, m, code, wall = f.result()
+                metrics[name], codes[name], walls[name] = m, code, wall
+                print(f"  {name:<24} {m['status']:<10} {wall:7.1f} s wall", flush=True)
+        results = {n: SimulationResult.load(staging / n / "results.h5") for n in names}
+        figures: dict[str, list[Path]] = {}
+        for n in names:
+            figures[n] = sorted((staging / n / "figures").glob("*.png"))
+        if SIM_PPC in results:
+            comp = staging / "figures"
+            files = ppc_figures(results[SIM_PPC], comp, "ppc_vs_earlier", earlier=results.get(SIM_EARLIER))
+            if SIM_EARLIER in results:
+                files += earlier_torque_figure(results[SIM_EARLIER], comp, "earlier_tau_first_ms", t_max=1e-3)
+            figures["comparison: PPC and the earlier PPC"] = [Path(f) for f in files if str(f).endswith(".png")]
+        true_params = {}
+        claims = evaluate_claims(results, metrics, true_params)
+        rows = []
+        for n in names:
+            m = metrics[n]
+            rows.append({
+                "scenario": n, "controller": m["controller"], "status": m["status"],
+                "simulated s": f"{m['sim_time_s']:.3g}", "wall s": f"{walls[n]:.1f}",
+                "max pos err m": f"{m.get('max_position_error_m', float('nan')):.3g}",
+                "steady pos err m": f"{m.get('steady_position_error_m', float('nan')):.3g}",
+                "max orient err rad": f"{m.get('max_orientation_error_rad', float('nan')):.3g}",
+                "funnel ratio": "-" if m.get("funnel_ratio_max") is None else f"{m['funnel_ratio_max']:.3g}",
+                "velocity funnel ratio": "-" if m.get("velocity_funnel_ratio_max") is None else f"{m['velocity_funnel_ratio_max']:.3g}",
+                "torque ratio": f"{m.get('torque_ratio_max', float('nan')):.3g}",
+            })
+        notes = [f"{n}: {d}" for n in names for d in load_scenario(n)[0].deviations]
+        notes.append(f"total wall time {time.perf_counter() - t0:.0f} s with {jobs} processes"
+                     + (f"; durations scaled by {duration_scale}" if duration_scale != 1.0 else ""))
+        (staging / "claims.json").write_text(json.dumps(
+            [{"claim": c.claim, "measured": c.measured, "holds": c.holds, "note": c.note} for c in claims], indent=2) + "\n")
+        write_report(staging / "report.html", "coopmanip: reproduction of Verginis, Mastellaro, Dimarogonas",
+                     claims, rows, figures, notes)
+        commit_output(staging, Path(out))
+    except BaseException:
+        discard_output(staging)
+        raise
+    print(f"report: {Path(out) / 'report.html'}")
+    for c in claims:
+        verdict = "holds" if c.holds else ("does not hold" if c.holds is False else "not evaluated")
+        print(f"  [{verdict:>13}] {c.claim}: {c.measured}")
+    return 0

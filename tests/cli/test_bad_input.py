@@ -1,0 +1,95 @@
+"""Bad input: one line naming the field and the fix, exit status 2, no traceback, nothing left behind."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from coopmanip.cli import main
+
+
+def run_cli(capsys, *args):
+    code = main(list(args))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+CASES = {
+    "malformed": (lambda t: t.replace('kind = "constant"', 'kind = "constant'), "malformed TOML"),
+    "unknown key": (lambda t: t.replace("mass = 0.062", "mass = 0.062\ncolour = 'red'"), "object.colour"),
+    "wrong type": (lambda t: t.replace("duration = 0.05", 'duration = "long"'), "simulation.duration"),
+    "nan mass": (lambda t: t.replace("mass = 0.062", "mass = nan"), "object.mass"),
+    "negative mass": (lambda t: t.replace("mass = 0.062", "mass = -1.0"), "object.mass"),
+    "unknown robot": (lambda t: t.replace('robot = "planar_widowx"', 'robot = "widowz"', 1), "arms[0].robot"),
+    "unreachable grasp": (lambda t: t.replace("base = { position = [0.603, 0.0, 0.0]", "base = { position = [3.0, 0.0, 0.0]"),
+                          "cannot reach"),
+    "centroid": (lambda t: t.replace("m_star = [1.0, 1.0]", "m_star = [1.0, 3.0]"), "centroid"),
+    "funnel": (lambda t: t.replace('[controller]\nkind = "gravity_compensation"',
+                                   '[controller]\nkind = "ppc"\ng_s = 0.05\ng_v = 10.0\n'
+                                   'funnels_s = { value = 0.03, decay = 0.2, rho_inf = 0.02 }\n'
+                                   'funnels_v = { value = 5.0, decay = 0.2, rho_inf = 5.0 }')
+               + "\n[initial]\nposition = [0.3, 0.0, 0.15]\n", "funnel"),
+    "singularity": (lambda t: t.replace('kind = "constant"\nposition = [0.3, 0.0, 0.10]\nrpy = [0.0, 0.0, 0.0]',
+                                        'kind = "waypoints"\ntimes = [0.0, 0.04]\n'
+                                        'positions = [[0.3, 0.0, 0.10], [0.3, 0.0, 0.281]]\n'
+                                        'rpy = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]'), "singularity"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_scenario_is_one_line_and_exit_2(case, base_text, write, tmp_path, capsys):
+    mutate, needle = CASES[case]
+    bad = mutate(base_text)
+    assert bad != base_text, "the mutation must change the scenario"
+    path = write(bad)
+    out = tmp_path / "out"
+    code, stdout, err = run_cli(capsys, "run", str(path), "--out", str(out))
+    assert code == 2
+    lines = [l for l in err.strip().splitlines() if l.startswith("coopmanip: error:")]
+    assert len(lines) == 1, err
+    assert needle in lines[0], lines[0]
+    assert "Traceback" not in err
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["s.toml"]
+    # check says the same, with exit 2
+    code, _, err = run_cli(capsys, "check", str(path))
+    assert code == 2 and needle in err
+
+
+def test_printed_experiment_puts_the_initial_error_on_the_funnel_boundary(base_text, write, capsys):
+    """NOTES.md: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
+    text = open(__import__("coopmanip.scenario", fromlist=["x"]).__file__.replace("scenario.py", "scenarios/paper-exp-ppc.toml")).read()
+    text = text.replace("position = [0.3, 0.0, 0.10]", "position = [0.3, 0.0, 0.15]")
+    code, _, err = run_cli(capsys, "check", str(write(text)))
+    assert code == 2
+    assert "e_s[z]" in err and "not strictly inside" in err and "ratio 1.0000" in err
+
+
+def test_unwritable_output(base_text, write, tmp_path, capsys):
+    if os.geteuid() == 0:
+        # root ignores permission bits: use a path under a regular file instead
+        blocker = tmp_path / "file"
+        blocker.write_text("x")
+        target = blocker / "out"
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        target = ro / "out"
+    code, _, err = run_cli(capsys, "run", str(write(base_text)), "--out", str(target))
+    assert code == 2 and "--out" in err and "Traceback" not in err
+    assert not target.exists()
+
+
+def test_unknown_scenario_name(capsys):
+    code, _, err = run_cli(capsys, "show", "paper-sim-nothing")
+    assert code == 2 and "built-in" in err and "paper-sim-adaptive" in err
+
+
+def test_no_traceback_from_the_real_executable(base_text, write, tmp_path):
+    path = write(base_text.replace("mass = 0.062", "mass = -1.0"))
+    p = subprocess.run([sys.executable, "-m", "coopmanip.cli", "run", str(path), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and p.stderr.startswith("coopmanip: error: ")
+    assert "object.mass" in p.stderr and "positive" in p.stderr
