@@ -29,7 +29,7 @@ EXP_ADAPTIVE, EXP_PPC = "paper-exp-adaptive", "paper-exp-ppc"
 
 
 def _run_one(name: str, out: str, duration_scale: float) -> tuple[str, dict, int, float]:
-    logging.basicConfig(level=logging.ERROR)
+    logging.basicConfig(level=logging.CRITICAL)  # the CLI prints the events itself
     scn, _ = load_scenario(name)
     duration = None if duration_scale == 1.0 else scn.simulation.duration * duration_scale
     t0 = time.perf_counter()

@@ -109,3 +109,14 @@ def test_reproduce_pipeline_short(tmp_path, capsys):
     img = screenshot(html, tmp_path)
     assert img.shape[1] == 1280 and (img[..., :3] < 0.95).any(axis=2).mean() > 0.02
     assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
+
+
+def test_readme_example_scenario_is_valid(tmp_path, capsys):
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    toml = re.search(r"```toml\n(.*?)```", readme, re.S).group(1)
+    path = tmp_path / "readme.toml"
+    path.write_text(toml)
+    assert main(["check", str(path)]) == 0
