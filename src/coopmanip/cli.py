@@ -39,28 +39,30 @@ def _err(msg: str) -> int:
 
 
 def prepare_output(out: Path) -> Path:
-    """A fresh staging folder next to ``out``; refuses unwritable targets before any work."""
+    """A fresh staging folder for ``out``; refuses unwritable targets before any work.
+
+    The staging folder sits inside ``out`` when it exists, else in the nearest
+    existing ancestor, so that nothing (not even missing parents) is created
+    under the final name until :func:`commit_output`.
+    """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out}: exists and is not a folder; give a folder path")
-    parent = out if out.exists() else out.parent
-    probe = parent
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise BadInput(f"--out {out}: {probe} is not writable; choose a folder you can write to")
-    probe_parent = out.parent if not out.exists() else out
+    anchor = out
+    while not anchor.exists():
+        anchor = anchor.parent
+    if not anchor.is_dir() or not os.access(anchor, os.W_OK | os.X_OK):
+        raise BadInput(f"--out {out}: {anchor} is not a writable folder; choose a folder you can write to")
     try:
-        probe_parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent if not out.exists() else out))
+        return Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=anchor))
     except OSError as e:
         raise BadInput(f"--out {out}: cannot create files there ({e.strerror}); choose a writable folder")
-    return staging
 
 
 def commit_output(staging: Path, out: Path) -> None:
-    """Move the staged files into ``out`` (renamed whole when ``out`` did not exist)."""
-    if staging.parent == out:
+    """Move the staged files into ``out`` (the whole folder when ``out`` did not exist)."""
+    out = Path(out)
+    if out.is_dir():
         for p in staging.iterdir():
             target = out / p.name
             if target.is_dir():
@@ -68,19 +70,13 @@ def commit_output(staging: Path, out: Path) -> None:
             os.replace(p, target)
         staging.rmdir()
     else:
+        out.parent.mkdir(parents=True, exist_ok=True)
         os.replace(staging, out)
 
 
 def discard_output(staging: Path | None) -> None:
     if staging is not None and staging.exists():
         shutil.rmtree(staging, ignore_errors=True)
-        parent = staging.parent
-        # A parent created only for this run is removed too.
-        try:
-            if parent.exists() and not any(parent.iterdir()):
-                parent.rmdir()
-        except OSError:
-            pass
 
 
 # --- progress ------------------------------------------------------------------------

@@ -93,3 +93,13 @@ def test_no_traceback_from_the_real_executable(base_text, write, tmp_path):
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and p.stderr.startswith("coopmanip: error: ")
     assert "object.mass" in p.stderr and "positive" in p.stderr
+
+
+def test_failed_run_creates_no_folders(base_text, write, tmp_path, capsys):
+    """Bad input into a nested, missing --out leaves no folder at any level."""
+    path = write(base_text.replace("mass = 0.062", "mass = 0.0"))
+    code, _, _ = run_cli(capsys, "run", str(path), "--out", str(tmp_path / "a" / "b" / "c"))
+    assert code == 2 and not (tmp_path / "a").exists()
+    code, _, _ = run_cli(capsys, "run", str(write(base_text)), "--out", str(tmp_path / "a" / "b" / "c"))
+    assert code == 0 and (tmp_path / "a" / "b" / "c" / "results.h5").is_file()
+    assert not [p for p in tmp_path.rglob(".*partial*")]
