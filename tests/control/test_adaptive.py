@@ -88,7 +88,8 @@ def closed_loop(four_ur5):
     ctrls = make_controllers(arms, grasps, obj, traj, gains, dist)
     dists = [PaperAgentDisturbance(i, np.full(6, DBAR_I), DELTA.omega_i, DELTA.phase_i) for i in range(4)]
     dists.append(PaperObjectDisturbance(np.full(6, DBAR_O), DELTA.omega_O, DELTA.phase_O))
-    r = simulate(plant, ctrls, q0, v0, SimulationConfig(2.0, log_every=10), disturbances=dists,
+    # No saturation: the Lyapunov argument is for the unconstrained law.
+    r = simulate(plant, ctrls, q0, v0, SimulationConfig(2.0, log_every=10, saturate=False), disturbances=dists,
                  trajectory=traj, distribution=dist)
     return r, arms, grasps, obj
 
