@@ -73,9 +73,9 @@ def paper_four_ur5(mass: float = 2.0, size: tuple[float, float, float] = (0.3, 0
     pitch motion turns the box about the grasps' approach axes (UR5 wrist 3).
     Bases stand on the floor (z = 0), 0.55 m beyond each grasp point along
     the approach axis. Chosen by a search over grasp spacing, stand-off and
-    base height that minimizes the worst task-Jacobian condition number along
-    the whole adaptive trajectory (pitch amplitude pi/6): 12.7 (1-norm), with
-    at least 0.53 rad to every joint limit. ``X_WO`` is the paper's
+    base height (``benchmarks/layout_search.py``) that minimizes the worst
+    task-Jacobian condition number along the whole adaptive trajectory (pitch
+    amplitude pi/6): 12.7 (1-norm), with at least 0.53 rad to every joint limit. ``X_WO`` is the paper's
     ``x_O(0) = [-0.225, -0.612, 0.161, -pi, pi/3, 0]``.
     """
     from ..conventions import matrix_from_rpy
