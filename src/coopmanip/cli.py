@@ -196,7 +196,7 @@ def run_scenario(name: str, out: Path, duration: float | None = None, figures: b
         res = simulate(rs.plant, rs.controllers, rs.q0, rs.v0, rs.config, rs.disturbances, rs.trajectory,
                        rs.distribution, text, Progress(scn.name) if progress else None)
         res.save(staging / "results.h5")
-        metrics = compute_metrics(res, scn.name, scn.controller.kind)
+        metrics = compute_metrics(res, scn.name, scn.controller.kind, backend=scn.simulation.backend)
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if figures and scn.outputs.figures != "none":
             from .plots import scenario_figures

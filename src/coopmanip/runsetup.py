@@ -172,7 +172,7 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
         SensorModel(sim.sensor.noise_q_std, sim.sensor.noise_dq_std, sim.sensor.encoder_resolution,
                     sim.sensor.delay_samples, sim.sensor.seed),
         [AgentFailure(f.agent, f.time, f.mode) for f in sim.failures], sim.log_every, sim.drift_tolerance,
-        sim.saturate, sim.log_dense_until,
+        sim.saturate, sim.log_dense_until, backend=sim.backend,
     )
     try:
         config.validate(plant)

@@ -321,7 +321,8 @@ class SimulationSpec(_Spec):
     ``torque_limit``: "urdf", one number (N m, all joints), or one list per agent;
     ``saturate`` = false records the limit but does not clip (the paper's
     comparison PPC). ``log_every``: record every n-th step, and every step while
-    ``t < log_dense_until`` (s)."""
+    ``t < log_dense_until`` (s). ``backend``: the physics engine, "pinocchio"
+    (the exact plant) or "mujoco" (the same scene in MuJoCo, soft welds)."""
 
     duration: float
     dt: float = 1e-3
@@ -335,6 +336,7 @@ class SimulationSpec(_Spec):
     log_every: int = 1
     log_dense_until: float = 0.0
     drift_tolerance: float = 1e-6
+    backend: Literal["pinocchio", "mujoco"] = "pinocchio"
 
     @field_validator("duration", "dt")
     @classmethod

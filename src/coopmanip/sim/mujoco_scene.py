@@ -60,11 +60,33 @@ and weld constraints (``efc_aref = -Jdot v`` at a closed, resting-error
 state); older documentation says it is omitted. Without it the welds would
 drift by ``|Jdot v| / k`` (~2e-5 m on the falling four-UR5 chain).
 
-Integrator: RK4. The scene has no damping and no actuators, so
-``implicitfast`` (implicit only in damping/actuator velocity terms) would
-reduce to semi-implicit Euler, first order; RK4 is fourth order (also for
-free-joint orientations since MuJoCo 4.0) and is the scheme the Pinocchio
-plant is stepped with in the cross-engine comparisons.
+Integrator: RK4. The scene has no actuators and at most light joint
+damping, so ``implicitfast`` (implicit only in damping/actuator velocity
+terms) would essentially reduce to semi-implicit Euler, first order; RK4 is
+fourth order (also for free-joint orientations since MuJoCo 4.0) and is the
+scheme the Pinocchio plant is stepped with in the cross-engine comparisons.
+
+Joint friction. The plant's viscous friction ``-b qdot`` is, with
+``viscous_friction=True``, MuJoCo's joint damping (``dof_damping = b``): a
+passive force MuJoCo re-evaluates at every RK4 stage, as the plant re-evaluates
+its friction, so the two models are the same. The plant's smoothed Coulomb
+friction ``-c tanh(qdot / eps)`` has no MuJoCo counterpart (``frictionloss``
+is a soft dry-friction constraint, a different law) and is refused.
+
+Applied forces (:func:`apply_forces`). Arm torques go into ``qfrc_applied`` of
+the hinges. An object wrench ``[F; n_O]`` (world axes, moment about ``O``) goes
+into ``qfrc_applied`` of the free joint, whose generalized force is the power
+conjugate of its ``qvel``: ``[F (world); R^T n_O (body axes)]``, about the
+body origin ``O`` (``alignfree`` is off). ``xfrc_applied`` is not used: MuJoCo
+applies it at the body's centre of mass, which is ``O`` only for a centred
+object.
+
+Grasp wrenches (:func:`grasp_wrenches`). Weld ``i``'s generalized constraint
+force is ``J_i^T f_i`` (its rows of ``efc_J`` and ``efc_force``); the free
+joint's part of it is the weld's wrench on the object, ``[F (world);
+R^T n_O]`` by the same power argument. This is exact for MuJoCo's soft weld
+(it is the force MuJoCo applies); it differs from the rigid plant's grasp
+wrench by the softness (relative error of order ``R_ii / A_ii``, see above).
 """
 
 from __future__ import annotations
@@ -76,6 +98,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..conventions import (
+    cross,
     matrix_from_quat,
     quat_from_mujoco,
     quat_to_mujoco,
@@ -92,6 +115,8 @@ __all__ = [
     "set_state",
     "get_state",
     "accelerations",
+    "apply_forces",
+    "grasp_wrenches",
 ]
 
 #: Constant impedance at MuJoCo's maximum (``mjMAXIMP``): the stiffest weld MuJoCo offers.
@@ -172,19 +197,27 @@ def _set_inertia(body, I: pin.Inertia) -> None:
     body.fullinertia = np.array([Ic[0, 0], Ic[1, 1], Ic[2, 2], Ic[0, 1], Ic[0, 2], Ic[1, 2]])
 
 
-def build_mujoco(plant: PlantModel, timestep: float = 1e-3) -> MujocoScene:
+def build_mujoco(plant: PlantModel, timestep: float = 1e-3, viscous_friction: bool = False) -> MujocoScene:
     """Build the MuJoCo model of ``plant`` (time step in s).
 
-    No collision geometry, no joint limits, damping or friction: the scene
-    holds exactly what the Pinocchio plant's dynamics hold (rigid bodies,
-    rotor armature, gravity, grasp welds). A plant with joint friction
-    (:class:`~coopmanip.sim.plant.ArmTruth`) is refused rather than silently
-    simulated without it.
+    No collision geometry, no joint limits: the scene holds exactly what the
+    Pinocchio plant's dynamics hold (rigid bodies, rotor armature, gravity,
+    grasp welds). Joint friction (:class:`~coopmanip.sim.plant.ArmTruth`):
+    viscous friction becomes MuJoCo joint damping when ``viscous_friction``
+    is true and is refused otherwise; Coulomb friction is always refused
+    (no MuJoCo counterpart), rather than silently simulated without it.
     """
     if timestep <= 0:
         raise ValueError("build_mujoco: timestep must be positive")
-    if np.any(plant.viscous != 0) or np.any(plant.coulomb != 0):
-        raise ValueError("build_mujoco: the MuJoCo scene models no joint friction; build the plant without it")
+    if np.any(plant.coulomb != 0):
+        raise ValueError(
+            "build_mujoco: the MuJoCo scene models no Coulomb joint friction; build the plant without it"
+        )
+    if np.any(plant.viscous != 0) and not viscous_friction:
+        raise ValueError(
+            "build_mujoco: the plant has viscous joint friction; pass viscous_friction=True to model it as "
+            "MuJoCo joint damping, or build the plant without it"
+        )
     m = plant.model
     spec = mujoco.MjSpec()
     spec.modelname = "coopmanip_plant"
@@ -229,7 +262,8 @@ def build_mujoco(plant: PlantModel, timestep: float = 1e-3) -> MujocoScene:
                 axis=axis,
                 pos=np.zeros(3),  # Pinocchio's joint frame is the body frame
                 armature=float(m.armature[jm.idx_v]),
-                damping=0.0,
+                # plant.viscous is indexed like the plant's arm velocities (zero unless allowed above).
+                damping=float(plant.viscous[jm.idx_v]),
                 frictionloss=0.0,
                 limited=mujoco.mjtLimited.mjLIMITED_FALSE,
             )
@@ -344,23 +378,26 @@ def get_state(scene: MujocoScene, data: mujoco.MjData) -> tuple[np.ndarray, np.n
 
 
 def accelerations(
-    scene: MujocoScene, data: mujoco.MjData, q: np.ndarray, v: np.ndarray, tau: np.ndarray
+    scene: MujocoScene,
+    data: mujoco.MjData,
+    q: np.ndarray,
+    v: np.ndarray,
+    tau: np.ndarray,
+    object_wrench_W: np.ndarray | None = None,
 ) -> np.ndarray:
     """Plant-ordered joint accelerations (rad/s^2; object: time derivative of its body twist).
 
     ``tau`` (plant nv, N m) goes into ``qfrc_applied`` for the arm joints; the
-    object's entries are ignored (zero generalized force on the free joint),
-    as in :func:`~coopmanip.sim.plant.forward_dynamics` without an object
-    wrench. Leaves ``data`` after ``mj_forward`` with that ``qfrc_applied``.
+    object's entries are ignored and ``object_wrench_W`` (world, at ``O``; none
+    = zero) acts on the free joint, as in
+    :func:`~coopmanip.sim.plant.forward_dynamics` (see :func:`apply_forces`).
+    Leaves ``data`` after ``mj_forward`` with that ``qfrc_applied``.
 
     The object block converts MuJoCo's ``[pddot (world); omegadot (body)]`` to
     the derivative of Pinocchio's body twist: ``d/dt (R^T pdot) = R^T pddot - omega_b x (R^T pdot)``.
     """
     set_state(scene, data, q, v)
-    tau = np.asarray(tau, dtype=float)
-    data.qfrc_applied[:] = 0.0
-    data.xfrc_applied[:] = 0.0
-    data.qfrc_applied[scene.mj_v] = tau[scene.plant_v]
+    apply_forces(scene, data, q, tau, object_wrench_W)
     mujoco.mj_forward(scene.model, data)
     a = np.zeros(scene.plant_nv)
     a[scene.plant_v] = data.qacc[scene.mj_v]
@@ -371,3 +408,69 @@ def accelerations(
     a_lin = R.T @ acc[:3] - np.cross(nu[3:], nu[:3])
     a[scene.object_v] = np.concatenate((a_lin, acc[3:]))
     return a
+
+
+# --- applied forces and grasp wrenches ---------------------------------------------
+
+
+def apply_forces(
+    scene: MujocoScene,
+    data: mujoco.MjData,
+    q: np.ndarray,
+    tau: np.ndarray,
+    object_wrench_W: np.ndarray | None = None,
+) -> None:
+    """Write plant-ordered joint torques and an object wrench into ``data.qfrc_applied``.
+
+    ``tau`` (plant nv, N m): the arm entries go to the hinges, the object's
+    entries are ignored (as in :func:`~coopmanip.sim.plant.forward_dynamics`).
+    ``object_wrench_W`` (``[N; N m]``, world axes, moment about ``O``) goes to
+    the free joint as ``[F; R^T n_O]`` (``R`` from the plant configuration
+    ``q``). ``xfrc_applied`` is zeroed.
+    """
+    tau = np.asarray(tau, dtype=float)
+    data.qfrc_applied[:] = 0.0
+    data.xfrc_applied[:] = 0.0
+    data.qfrc_applied[scene.mj_v] = tau[scene.plant_v]
+    if object_wrench_W is not None:
+        w = np.asarray(object_wrench_W, dtype=float)
+        R = _object_rotation(np.asarray(q, dtype=float)[scene.object_q])
+        ov = scene.obj_dof
+        data.qfrc_applied[ov : ov + 3] = w[:3]
+        data.qfrc_applied[ov + 3 : ov + 6] = R.T @ w[3:]
+
+
+def grasp_wrenches(scene: MujocoScene, data: mujoco.MjData, p_EO_O) -> tuple[np.ndarray, np.ndarray]:
+    """Each weld's wrench on the object, after ``mj_forward`` (or a step's first stage).
+
+    Returns ``(wrench_O, wrench_E)``, both (N, 6) ``[force; moment]`` in world
+    axes, with the plant's meaning (:class:`~coopmanip.sim.plant.PlantAcceleration`):
+    ``wrench_O`` at ``O``; ``wrench_E`` the paper's ``f_i``, referred to the grasp
+    point, ``n_E = n_O + (R p_EO_O) x F``. ``p_EO_O``: one grasp offset per weld
+    (object axes, m). Rows of inactive welds (``data.eq_active`` 0) are zero.
+    """
+    m = scene.model
+    if m.opt.jacobian != mujoco.mjtJacobian.mjJAC_DENSE:
+        raise ValueError("grasp_wrenches: needs the dense constraint Jacobian of build_mujoco")
+    N = len(scene.welds)
+    wO = np.zeros((N, 6))
+    wE = np.zeros((N, 6))
+    nefc = int(data.nefc)
+    if nefc == 0:
+        return wO, wE
+    ov = scene.obj_dof
+    J_obj = data.efc_J[: nefc * m.nv].reshape(nefc, m.nv)[:, ov : ov + 6]
+    force = data.efc_force[:nefc]
+    is_eq = data.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    eq_id = data.efc_id[:nefc]
+    R = data.xmat[scene.obj_body].reshape(3, 3)
+    for i, e in enumerate(scene.welds):
+        rows = is_eq & (eq_id == e)
+        if not np.any(rows):
+            continue
+        g = J_obj[rows].T @ force[rows]  # free-joint generalized force: [F world; n_O body axes]
+        F, n_O = g[:3], R @ g[3:]
+        wO[i, :3], wO[i, 3:] = F, n_O
+        wE[i, :3] = F
+        wE[i, 3:] = n_O + cross(R @ np.asarray(p_EO_O[i], dtype=float), F)
+    return wO, wE

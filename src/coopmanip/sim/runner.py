@@ -7,6 +7,31 @@ are saturated per joint at the run's limits and held until the next period.
 The plant integrates at ``dt`` underneath. Failures, funnels left, drift and
 non-finite states are recorded as events with time and value; none is
 silent.
+
+Engines (``SimulationConfig.backend``). The loop is one and the same for
+both; only the per-step physics is behind the small :class:`Engine`
+interface (``step(t, q, v, h, forcing)`` and ``release(agent)``), and the
+state ``(q, v)`` the loop, the sensors, the logging and the disturbances see
+is always in the Pinocchio plant's layout.
+
+* ``"pinocchio"`` (:class:`PinocchioEngine`): the exact plant,
+  :func:`~coopmanip.sim.integrate.step` (rigid welds, RK4 or semi-implicit
+  Euler, projection onto the closed-chain manifold); ``forcing`` is evaluated
+  at every RK4 stage.
+* ``"mujoco"`` (:class:`MujocoEngine`): the same scene rebuilt by
+  :func:`~coopmanip.sim.mujoco_scene.build_mujoco` (soft welds, MuJoCo's RK4,
+  viscous friction as joint damping, no Coulomb friction), converted at the
+  engine's boundary by :mod:`~coopmanip.sim.mujoco_scene`. ``forcing`` is
+  evaluated **once per step, at its start**: MuJoCo's RK4 holds
+  ``qfrc_applied`` over the step. The controllers' torques are held over a
+  control period anyway; state-dependent disturbances are thereby applied
+  as a zero-order hold at ``dt`` (a first-order difference to the plant,
+  O(dt |d forcing / dt|)). No projection (``project`` is ignored: MuJoCo's
+  welds are stabilized by their own spring-damper), so the logged
+  constraint residual measures the soft welds' opening, typically
+  ``|R f| timeconst^2`` (1e-8 to 1e-6 m; raise ``drift_tolerance`` if the
+  drift event is unwanted). Grasp wrenches are MuJoCo's weld forces at the
+  start of each step.
 """
 
 from __future__ import annotations
@@ -14,7 +39,7 @@ from __future__ import annotations
 import logging
 import time as _time
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Sequence
+from typing import Callable, Literal, Protocol, Sequence
 
 import numpy as np
 
@@ -24,10 +49,24 @@ from ..models.arm import SingularConfigurationError
 from ..models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
 from ..results import AgentRecord, Event, SimulationResult
 from .disturbances import Disturbance
-from .integrate import SCHEMES, step
-from .plant import PlantModel, constraint_residual, object_pose, object_twist, set_active_grasps
+from .integrate import SCHEMES, Forcing, step
+from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist, set_active_grasps
 
-__all__ = ["AgentFailure", "SensorModel", "SimulationConfig", "simulate"]
+__all__ = [
+    "AgentFailure",
+    "SensorModel",
+    "SimulationConfig",
+    "simulate",
+    "BACKENDS",
+    "Engine",
+    "EngineStep",
+    "PinocchioEngine",
+    "MujocoEngine",
+    "make_engine",
+]
+
+#: Physics engines a run can use (``SimulationConfig.backend``).
+BACKENDS = ("pinocchio", "mujoco")
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +103,8 @@ class SimulationConfig:
     record every n-th step (every step while ``t < log_dense_until``, s). ``drift_tolerance``: a constraint residual above
     it (m or rad) is reported. ``saturate=False`` records the limits but applies
     the commands unclipped (the paper's comparison PPC ignores input bounds).
+    ``backend``: the physics engine, ``"pinocchio"`` (the exact plant) or
+    ``"mujoco"`` (see the module docstring; RK4 only, no Coulomb friction).
     """
 
     duration: float
@@ -78,6 +119,7 @@ class SimulationConfig:
     drift_tolerance: float = 1e-6
     saturate: bool = True
     log_dense_until: float = 0.0
+    backend: str = "pinocchio"
 
     def control_every(self) -> int:
         rate = self.control_rate if self.control_rate is not None else 1.0 / self.dt
@@ -103,6 +145,14 @@ class SimulationConfig:
         for f in self.failures:
             if not 0 <= f.agent < plant.n_agents or f.mode not in ("limp", "release"):
                 raise ValueError(f"failure {f}: agent index out of range or mode not limp/release")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {self.backend!r}")
+        if self.backend == "mujoco":
+            if self.scheme != "rk4":
+                raise ValueError('backend "mujoco" integrates with MuJoCo\'s RK4 only; use scheme = "rk4"')
+            if np.any(plant.coulomb != 0):
+                raise ValueError('backend "mujoco" models no Coulomb joint friction; set the arms\' '
+                                 'truth.coulomb_friction to 0 or use backend = "pinocchio"')
         self.control_every()
 
 
@@ -126,6 +176,118 @@ class _Sensors:
         out = self.prev[i] if self.prev[i] is not None else (qm, dqm)
         self.prev[i] = (qm, dqm)
         return out
+
+
+# --- engines ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EngineStep:
+    """One engine step: the plant-layout state at ``t + h`` and the grasp wrenches.
+
+    ``wrench_E``: (N, 6) the paper's ``f_i`` (world axes, at the grasp point)
+    at the *start* of the step; zero rows for released grasps.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    wrench_E: np.ndarray
+
+
+class Engine(Protocol):
+    """The per-step physics behind :func:`simulate`.
+
+    ``step(t, q, v, h, forcing)`` advances the plant-layout state by ``h``
+    under ``forcing(t, q, v) -> (tau (plant nv), object wrench at O in world
+    or None)`` and raises ``FloatingPointError`` (or ``ValueError``,
+    ``LinAlgError``) on a non-finite state. ``release(agent)`` removes that
+    agent's grasp from the dynamics and from the plant data's active set
+    (which the logged constraint residual uses).
+    """
+
+    name: str
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, h: float, forcing: Forcing) -> EngineStep: ...
+
+    def release(self, agent: int) -> None: ...
+
+
+class PinocchioEngine:
+    """The exact plant: :func:`~coopmanip.sim.integrate.step` on ``data``."""
+
+    name = "pinocchio"
+
+    def __init__(self, plant: PlantModel, data: PlantData, scheme: str = "rk4", project: bool = True):
+        self.plant, self.data, self.scheme, self.project = plant, data, scheme, project
+
+    def step(self, t, q, v, h, forcing) -> EngineStep:
+        r = step(self.plant, self.data, t, q, v, h, forcing, self.scheme, self.project)
+        return EngineStep(r.q, r.v, r.acc.wrench_E)
+
+    def release(self, agent: int) -> None:
+        set_active_grasps(self.plant, self.data, [a and j != agent for j, a in enumerate(self.data.active)])
+
+
+class MujocoEngine:
+    """The plant's scene in MuJoCo (:func:`~coopmanip.sim.mujoco_scene.build_mujoco`, time step ``dt``).
+
+    Per step: the plant state is written into ``MjData`` (``set_state``), the
+    forcing evaluated at the step's start goes into ``qfrc_applied``
+    (``apply_forces``: arm and disturbance joint torques on the hinges, the
+    object wrench on the free joint), ``mj_forward`` gives the weld forces
+    (``grasp_wrenches``), ``mj_RungeKutta(4)`` advances (the RK4 integrator of
+    ``mj_step`` after its ``mj_forward``, without ``mj_step``'s checks that
+    silently reset a non-finite state to ``qpos0``; non-finite states are
+    reported by the loop instead) and ``get_state`` converts back.
+    ``data`` (plant data) only keeps the active grasp set for the residual.
+    """
+
+    name = "mujoco"
+
+    def __init__(self, plant: PlantModel, data: PlantData, dt: float):
+        import mujoco
+
+        from .mujoco_scene import build_mujoco
+
+        self._mujoco = mujoco
+        self.plant, self.data = plant, data
+        self.scene = build_mujoco(plant, timestep=dt, viscous_friction=True)
+        self.mj = self.scene.create_data()
+        self.offsets = [g.p_EO_O for g in plant.grasps]
+        for i, a in enumerate(data.active):
+            self.mj.eq_active[self.scene.welds[i]] = 1 if a else 0
+
+    def step(self, t, q, v, h, forcing) -> EngineStep:
+        from .mujoco_scene import apply_forces, get_state, grasp_wrenches, set_state
+
+        mj, m, sc = self._mujoco, self.scene.model, self.scene
+        if abs(h - m.opt.timestep) > 1e-12 * m.opt.timestep:
+            raise ValueError(f"MujocoEngine: step {h:g} s differs from the scene's time step {m.opt.timestep:g} s")
+        d = self.mj
+        tau, w = forcing(t, q, v)
+        set_state(sc, d, q, v)
+        d.time = t
+        apply_forces(sc, d, q, tau, w)
+        mj.mj_forward(m, d)
+        _, wE = grasp_wrenches(sc, d, self.offsets)
+        mj.mj_RungeKutta(m, d, 4)
+        q1, v1 = get_state(sc, d)
+        if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(v1))):
+            raise FloatingPointError(f"non-finite MuJoCo state after the step from t = {t:.6f} s")
+        return EngineStep(q1, v1, wE)
+
+    def release(self, agent: int) -> None:
+        self.mj.eq_active[self.scene.welds[agent]] = 0
+        set_active_grasps(self.plant, self.data, [a and j != agent for j, a in enumerate(self.data.active)])
+
+
+def make_engine(plant: PlantModel, data: PlantData, config: SimulationConfig) -> Engine:
+    """The engine of ``config.backend`` on ``plant`` (``data``: the loop's plant data)."""
+    if config.backend == "pinocchio":
+        return PinocchioEngine(plant, data, config.scheme, config.project)
+    if config.backend == "mujoco":
+        return MujocoEngine(plant, data, config.dt)
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {config.backend!r}")
 
 
 def _agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
@@ -165,6 +327,7 @@ def simulate(
     if len(controllers) != N:
         raise ValueError(f"simulate: {len(controllers)} controllers for {N} agents")
     data = plant.create_data()
+    engine = make_engine(plant, data, config)
     dt = config.dt
     n_steps = int(round(config.duration / dt))
     ctrl_every = config.control_every()
@@ -231,7 +394,7 @@ def simulate(
             f = pending.pop(0)
             failed[f.agent] = f.mode
             if f.mode == "release":
-                set_active_grasps(plant, data, [a and j != f.agent for j, a in enumerate(data.active)])
+                engine.release(f.agent)
             msg = f"agent {f.agent} failed ({f.mode}) at t = {t:.4f} s"
             log.warning(msg)
             events.append(Event(t, "agent_failure", msg, f.agent))
@@ -264,7 +427,7 @@ def simulate(
                 status = "stopped"
                 break
         try:
-            res = step(plant, data, t, q, v, dt, forcing, config.scheme, config.project)
+            res = engine.step(t, q, v, dt, forcing)
         except (FloatingPointError, ValueError, np.linalg.LinAlgError) as e:
             msg = f"non-finite plant state at t = {t + dt:.4f} s ({e})"
             log.error(msg)
@@ -294,14 +457,14 @@ def simulate(
             R = X.rotation
             G = grasp_matrix([R @ p for p in offsets])
             Pi = internal_wrench_projector(G, distribution_matrix(distribution, R, offsets))
-            L["fint"][k_log] = Pi @ res.acc.wrench_E.reshape(-1)
+            L["fint"][k_log] = Pi @ res.wrench_E.reshape(-1)
             for i in range(N):
                 a = A[i]
                 a["q"][k_log] = q[plant.q_slices[i]]
                 a["dq"][k_log] = v[plant.v_slices[i]]
                 a["tau_cmd"][k_log] = tau_cmd[i]
                 a["tau"][k_log] = tau_app[i]
-                a["wrench"][k_log] = res.acc.wrench_E[i]
+                a["wrench"][k_log] = res.wrench_E[i]
                 for name, val in latest_int[i].items():
                     val = np.asarray(val, dtype=float)
                     if name not in internals[i]:
@@ -331,5 +494,12 @@ def simulate(
     return SimulationResult(
         L["time"][:n], L["p"][:n], L["quat"][:n], L["twist"][:n], L["pd"][:n], L["quatd"][:n], L["twistd"][:n],
         agents, L["fint"][:n], L["res"][:n], status, events, scenario,
-        {"wall_time_s": wall, "dt": dt, "control_period_s": ctrl_every * dt, "scheme": config.scheme},
+        {"wall_time_s": wall, "dt": dt, "control_period_s": ctrl_every * dt, "scheme": config.scheme,
+         "backend": engine.name} | _engine_versions(engine),
     )
+
+
+def _engine_versions(engine: Engine) -> dict:
+    if isinstance(engine, MujocoEngine):
+        return {"mujoco_version": engine._mujoco.__version__}
+    return {}
