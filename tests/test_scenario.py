@@ -1,7 +1,6 @@
 """Scenario parsing: pose forms, defaults, trajectories, and the built-in files' stated numbers."""
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from coopmanip.conventions import quat_from_rpy

@@ -9,7 +9,6 @@ diverges still writes its results, reports the event and exits with 1.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import os

@@ -31,10 +31,9 @@ import pinocchio as pin
 import pytest
 
 from coopmanip.cli import main
-from coopmanip.control.base import AgentContext, GravityCompensation
 from coopmanip.conventions import matrix_from_quat, rpy_from_matrix
 from coopmanip.models.arm import ee_placement
-from coopmanip.models.grasp import LoadDistribution, grasp_jacobian
+from coopmanip.models.grasp import grasp_jacobian
 from coopmanip.models.object import object_gravity
 from coopmanip.results import SimulationResult
 from coopmanip.runsetup import build_run
@@ -51,20 +50,14 @@ from coopmanip.sim.plant import ArmTruth, build_plant, consistent_state, forward
 from coopmanip.sim.runner import AgentFailure, SimulationConfig, simulate
 from coopmanip.trajectory import ConstantPose
 
+from chains import held_chain
+
 DT = 1e-3
 T_HOLD = 0.3  # s
 SETTLED = 0.05  # s, 25 weld time constants
 
 
-def setup(layout):
-    """As in test_runner: the plant at its layout pose, held by gravity compensation."""
-    arms, grasps, obj, X_WO = layout
-    offs = [g.p_EO_O for g in grasps]
-    dist = LoadDistribution.create([1.0] * len(arms), [0.6, 0.4, 0.75, 0.25][: len(arms)], offs)
-    plant = build_plant(arms, grasps, obj)
-    q0, v0 = consistent_state(plant, X_WO)
-    ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))]
-    return plant, q0, v0, ctrls, dist, X_WO
+setup = held_chain
 
 
 def _opening(plant, q0, v0, tau, dt=DT):

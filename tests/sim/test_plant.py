@@ -14,7 +14,7 @@ import pytest
 from coopmanip.dynamics.coupled import AgentState, coupled_dynamics
 from coopmanip.models import arm as A
 from coopmanip.models.grasp import grasp_jacobian, grasp_jacobian_dot
-from coopmanip.sim.disturbances import FunctionDisturbance, PaperAgentDisturbance, PaperObjectDisturbance
+from coopmanip.sim.disturbances import PaperAgentDisturbance, PaperObjectDisturbance
 from coopmanip.sim.plant import (
     ArmTruth,
     build_plant,
@@ -77,7 +77,6 @@ def test_plant_equals_reduced_model(request, rng, which):
         lhs = cd.M @ task.vec(a_O) + cd.C @ cd.v_O + cd.g + task.vec(d_O)
         worst_acc = max(worst_acc, np.abs(lhs - cd.G.T @ np.concatenate(us)).max())
         # f_i = u_i - (M_i vdot_i + C_i v_i + g_i), the agent's own task-space dynamics.
-        R = X_WO.rotation
         for i, (ag, u) in enumerate(zip(agents, us)):
             p = object_pose(plant, q).rotation @ plant.grasps[i].p_EO_O
             Jo, Jod = task.mat(grasp_jacobian(p)), task.mat(grasp_jacobian_dot(p, object_twist(plant, q, v)[3:]))
@@ -158,7 +157,6 @@ def test_energy_is_conserved_without_gravity(four_ur5, rng):
 def test_disturbance_signs_enter_the_left_hand_side(ur5_plant, rng):
     """The paper's d_i, d_O act as -J_i^T d_i and -d_O on the plant."""
     plant, X_WO = ur5_plant
-    data = plant.create_data()
     q, v = consistent_state(plant, X_WO, rng.normal(size=6) * 0.3)
     t = 0.7
     dA = PaperAgentDisturbance(1, [1, 2, 3, 4, 5, 6], 0.3, 0.2)

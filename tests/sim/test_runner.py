@@ -3,24 +3,18 @@
 import numpy as np
 import pytest
 
-from coopmanip.control.base import AgentContext, ControllerStop, ControlOutput, GravityCompensation
+from coopmanip.control.base import ControllerStop
 from coopmanip.conventions import rpy_from_matrix
-from coopmanip.models.grasp import LoadDistribution, grasp_jacobian
+from coopmanip.models.grasp import grasp_jacobian
 from coopmanip.models.object import object_gravity
 from coopmanip.sim.disturbances import FunctionDisturbance
-from coopmanip.sim.plant import build_plant, consistent_state
 from coopmanip.sim.runner import AgentFailure, SensorModel, SimulationConfig, simulate
 from coopmanip.trajectory import ConstantPose
 
+from chains import held_chain
 
-def setup(layout):
-    arms, grasps, obj, X_WO = layout
-    offs = [g.p_EO_O for g in grasps]
-    dist = LoadDistribution.create([1.0] * len(arms), [0.6, 0.4, 0.75, 0.25][: len(arms)], offs)
-    plant = build_plant(arms, grasps, obj)
-    q0, v0 = consistent_state(plant, X_WO)
-    ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))]
-    return plant, q0, v0, ctrls, dist, X_WO
+
+setup = held_chain
 
 
 class Recorder:

@@ -25,7 +25,7 @@ are refused (use PPC or the baselines for them; docs/controllers.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Literal, Sequence
 
 import numpy as np

@@ -10,8 +10,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..conventions import cross, quat_conjugate, quat_from_matrix, quat_product, skew
-from ..models.arm import ArmData, ArmModel, ee_jacobian, ee_jacobian_dot, ee_placement, nullspace_projector
+from ..conventions import quat_conjugate, quat_from_matrix, quat_product, skew
+from ..models.arm import ArmData, ArmModel, ee_jacobian, ee_placement, nullspace_projector
 from ..models.grasp import (
     CentroidConditionError,
     Grasp,

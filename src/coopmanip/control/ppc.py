@@ -17,7 +17,7 @@ coordinate and ratio ``|e| / rho`` if a funnel is left. It never clips.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, Sequence
 
 import numpy as np

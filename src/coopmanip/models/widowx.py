@@ -87,7 +87,7 @@ def planar_widowx_urdf(p: PlanarWidowXParameters = PlanarWidowXParameters()) -> 
             '    <axis xyz="0 1 0"/>',
             f'    <limit lower="{-p.position_limit}" upper="{p.position_limit}" '
             f'effort="{p.effort[i]}" velocity="{p.velocity[i]}"/>',
-            f'    <dynamics damping="0" friction="0"/>',
+            '    <dynamics damping="0" friction="0"/>',
             "  </joint>",
             f'  <link name="link{i + 1}">',
             "    <inertial>",
