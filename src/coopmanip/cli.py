@@ -11,71 +11,21 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from .outputs import BadInput, commit_output, discard_output, prepare_output
 
 EXIT_BAD_INPUT = 2
 EXIT_RUN_STOPPED = 1
 
 
-class BadInput(Exception):
-    """Raised by the CLI for user errors; printed as one line, exit status 2."""
-
-
 def _err(msg: str) -> int:
     print(f"coopmanip: error: {msg}", file=sys.stderr)
     return EXIT_BAD_INPUT
-
-
-# --- output folders ----------------------------------------------------------------
-
-
-def prepare_output(out: Path) -> Path:
-    """A fresh staging folder for ``out``; refuses unwritable targets before any work.
-
-    The staging folder sits inside ``out`` when it exists, else in the nearest
-    existing ancestor, so that nothing (not even missing parents) is created
-    under the final name until :func:`commit_output`.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out}: exists and is not a folder; give a folder path")
-    anchor = out
-    while not anchor.exists():
-        anchor = anchor.parent
-    if not anchor.is_dir() or not os.access(anchor, os.W_OK | os.X_OK):
-        raise BadInput(f"--out {out}: {anchor} is not a writable folder; choose a folder you can write to")
-    try:
-        return Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=anchor))
-    except OSError as e:
-        raise BadInput(f"--out {out}: cannot create files there ({e.strerror}); choose a writable folder")
-
-
-def commit_output(staging: Path, out: Path) -> None:
-    """Move the staged files into ``out`` (the whole folder when ``out`` did not exist)."""
-    out = Path(out)
-    if out.is_dir():
-        for p in staging.iterdir():
-            target = out / p.name
-            if target.is_dir():
-                shutil.rmtree(target)
-            os.replace(p, target)
-        staging.rmdir()
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(staging, out)
-
-
-def discard_output(staging: Path | None) -> None:
-    if staging is not None and staging.exists():
-        shutil.rmtree(staging, ignore_errors=True)
 
 
 # --- progress ------------------------------------------------------------------------
@@ -222,9 +172,17 @@ def cmd_run(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    from .report import verdict
     from .reproduce import reproduce
 
-    return reproduce(Path(args.out), jobs=args.jobs, duration_scale=args.duration_scale)
+    def done(name: str, metrics: dict, wall: float) -> None:
+        print(f"  {name:<24} {metrics['status']:<10} {wall:7.1f} s wall", flush=True)
+
+    summary = reproduce(Path(args.out), jobs=args.jobs, duration_scale=args.duration_scale, on_done=done)
+    print(f"report: {summary.report}")
+    for c in summary.claims:
+        print(f"  [{verdict(c.holds)[0]:>13}] {c.claim}: {c.measured}")
+    return 0
 
 
 def cmd_plot(args) -> int:

@@ -11,16 +11,18 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import dataclass
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from .cli import commit_output, discard_output, prepare_output, run_scenario
+from .cli import run_scenario
+from .outputs import BadInput, commit_output, discard_output, prepare_output
 from .results import SimulationResult
 from .scenario import builtin_scenarios, load_scenario
 
-__all__ = ["reproduce", "evaluate_claims"]
+__all__ = ["reproduce", "evaluate_claims", "ReproduceSummary"]
 
 log = logging.getLogger(__name__)
 
@@ -176,14 +178,24 @@ def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dic
     return C
 
 
-def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0) -> int:
-    """Run everything into ``out``; returns the exit status (0 even when claims do not hold)."""
+@dataclass(frozen=True)
+class ReproduceSummary:
+    """What ``reproduce`` produced: the report's path, the claims, one metrics row per scenario."""
+
+    report: Path
+    claims: list
+    metrics: dict
+
+
+def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0, on_done=None) -> ReproduceSummary:
+    """Run everything into ``out``. ``on_done(name, metrics, wall_s)`` is called as each scenario finishes.
+
+    Claims that do not hold are results, not errors.
+    """
     from .plots import earlier_torque_figure, ppc_figures
     from .report import write_report
 
     if jobs < 1:
-        from .cli import BadInput
-
         raise BadInput(f"--jobs {jobs}: give at least 1")
     staging = prepare_output(out)
     t0 = time.perf_counter()
@@ -195,7 +207,8 @@ def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0) -> int:
             for f in as_completed(futs):
                 name, m, code, wall = f.result()
                 metrics[name], codes[name], walls[name] = m, code, wall
-                print(f"  {name:<24} {m['status']:<10} {wall:7.1f} s wall", flush=True)
+                if on_done is not None:
+                    on_done(name, m, wall)
         results = {n: SimulationResult.load(staging / n / "results.h5") for n in names}
         figures: dict[str, list[Path]] = {}
         for n in names:
@@ -232,8 +245,4 @@ def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0) -> int:
     except BaseException:
         discard_output(staging)
         raise
-    print(f"report: {Path(out) / 'report.html'}")
-    for c in claims:
-        verdict = "holds" if c.holds else ("does not hold" if c.holds is False else "not evaluated")
-        print(f"  [{verdict:>13}] {c.claim}: {c.measured}")
-    return 0
+    return ReproduceSummary(Path(out) / "report.html", claims, metrics)
