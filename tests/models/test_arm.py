@@ -187,3 +187,19 @@ def test_unknown_robot_and_frame():
         A.load_arm("ur55")
     with pytest.raises(ValueError, match="ee_frame"):
         A.load_arm("ur5", ee_frame="nope")
+
+
+def test_any_urdf_path_with_its_end_effector_frame(tmp_path):
+    """A user's own URDF: the same model as the shipped name, once ee_frame is given."""
+    from coopmanip.models.robots import describe_robot
+
+    urdf = describe_robot("ur5").urdf
+    with pytest.raises(UnknownRobotError, match="ee_frame"):
+        A.load_arm(str(urdf))
+    a_path = A.load_arm(str(urdf), ee_frame="tool0")
+    a_name = A.load_arm("ur5")
+    q = a_name.home()
+    assert np.allclose(A.ee_placement(a_path, a_path.create_data(), q).homogeneous,
+                       A.ee_placement(a_name, a_name.create_data(), q).homogeneous)
+    with pytest.raises(UnknownRobotError, match="existing .urdf"):
+        A.load_arm(str(tmp_path / "missing.urdf"), ee_frame="tool0")
