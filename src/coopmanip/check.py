@@ -159,10 +159,9 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
     except SingularConfigurationError:
         return
     ev = np.linalg.eigvalsh(cd.M)
-    ts = np.linspace(0, scn.simulation.duration, 200)
-    xd_dot = max(np.linalg.norm(P.vec(np.concatenate((rs.trajectory.sample(t).v[:3], rs.trajectory.sample(t).eta_dot))))
-                 for t in ts)
-    theta_bar = max(abs(rs.trajectory.sample(t).eta[1]) for t in ts)
+    samples = [rs.trajectory.sample(t) for t in np.linspace(0, scn.simulation.duration, 200)]
+    xd_dot = max(np.linalg.norm(P.vec(np.concatenate((s.v[:3], s.eta_dot)))) for s in samples)
+    theta_bar = max(abs(s.eta[1]) for s in samples)
     dyn = DynamicBounds(float(ev[0]), float(ev[-1]), float(np.linalg.norm(cd.C, 2)), float(np.linalg.norm(cd.g)),
                         0.0, float(xd_dot), 0.0)
     # The initial transformed errors enter only through max(||eps(0)||, ...): the

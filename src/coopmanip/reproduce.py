@@ -84,7 +84,7 @@ def _commanded_internal(res: SimulationResult, dist) -> float:
     return worst
 
 
-def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dict], true_params: dict) -> list:
+def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list:
     """The paper's claims with our numbers (``report.Claim`` objects)."""
     from .report import Claim
 
@@ -201,12 +201,12 @@ def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0, on_done=Non
     t0 = time.perf_counter()
     try:
         names = builtin_scenarios()
-        metrics, codes, walls = {}, {}, {}
+        metrics, walls = {}, {}
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             futs = [ex.submit(_run_one, n, str(staging / n), duration_scale) for n in names]
             for f in as_completed(futs):
-                name, m, code, wall = f.result()
-                metrics[name], codes[name], walls[name] = m, code, wall
+                name, m, _, wall = f.result()
+                metrics[name], walls[name] = m, wall
                 if on_done is not None:
                     on_done(name, m, wall)
         results = {n: SimulationResult.load(staging / n / "results.h5") for n in names}
@@ -219,8 +219,7 @@ def reproduce(out: Path, jobs: int = 2, duration_scale: float = 1.0, on_done=Non
             if SIM_EARLIER in results:
                 files += earlier_torque_figure(results[SIM_EARLIER], comp, "earlier_tau_first_ms", t_max=1e-3)
             figures["comparison: PPC and the earlier PPC"] = [Path(f) for f in files if str(f).endswith(".png")]
-        true_params = {}
-        claims = evaluate_claims(results, metrics, true_params)
+        claims = evaluate_claims(results, metrics)
         rows = []
         for n in names:
             m = metrics[n]

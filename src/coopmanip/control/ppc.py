@@ -190,7 +190,6 @@ class PPCController:
                     f"rho_theta(0) = {rho_s0[k_th]:.4f} rad reaches pi/2 (J_O singular); keep the desired "
                     "pitch below pi/2 - rho_theta(0) or use the adaptive quaternion controller",
                     t0, "theta_d", theta_bar + rho_s0[k_th])
-        self.A_v = np.zeros(len(self.l_v))  # provisional, to evaluate v_r(0)
         e_v = e_v_of(rho_s0)
         n_v = float(np.linalg.norm(e_v))
         self.A_v = np.array([f.amplitude(e, n_v) for f, e in zip(g.funnels_v, e_v)])

@@ -10,7 +10,7 @@ in world-aligned axes, the linear part being the velocity of the frame origin
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -120,7 +120,6 @@ class ArmData:
     """Scratch space for one arm. Not shared between agents or threads."""
 
     pin_data: pin.Data
-    extra: dict = field(default_factory=dict)
 
 
 def _place_base(model: pin.Model, X_WB: pin.SE3) -> None:

@@ -393,6 +393,8 @@ def simulate(
         while pending and pending[0].time <= t + 1e-12:
             f = pending.pop(0)
             failed[f.agent] = f.mode
+            tau_cmd[f.agent] = np.zeros(plant.arms[f.agent].nv)
+            tau_app[f.agent] = tau_cmd[f.agent]
             if f.mode == "release":
                 engine.release(f.agent)
             msg = f"agent {f.agent} failed ({f.mode}) at t = {t:.4f} s"
@@ -401,9 +403,7 @@ def simulate(
         if k % ctrl_every == 0:
             try:
                 for i in range(N):
-                    if failed[i] is not None:
-                        tau_cmd[i] = np.zeros(plant.arms[i].nv)
-                        tau_app[i] = tau_cmd[i]
+                    if failed[i] is not None:  # zero torque since the failure
                         continue
                     qm, dqm = sensors.read(i, q[plant.q_slices[i]], v[plant.v_slices[i]])
                     out = controllers[i](t, qm, dqm)
