@@ -38,9 +38,10 @@ from coopmanip.control.base import AgentContext
 from coopmanip.control.ppc import PPCController, paper_ppc_gains
 from coopmanip.models.grasp import LoadDistribution
 from coopmanip.models.layouts import paper_four_ur5
+from coopmanip.models.trajectory import paper_simulation_trajectory
+from coopmanip.sim.config import SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import SimulationConfig, simulate
-from coopmanip.trajectory import paper_simulation_trajectory
+from coopmanip.sim.runner import simulate
 
 TARGET_US = {"adaptive": 15.0, "ppc": 8.0}
 RUN_S = 0.25
@@ -73,8 +74,15 @@ def factories(L, offs, dist):
 
 def record_states(plant, q0, v0, dist, make, traj):
     ctrls = [make(i) for i in range(plant.n_agents)]
-    r = simulate(plant, ctrls, q0, v0, SimulationConfig(RUN_S, torque_limits=[np.full(6, 1e9)] * 4),
-                 trajectory=traj, distribution=dist)
+    r = simulate(
+        plant,
+        ctrls,
+        q0,
+        v0,
+        SimulationConfig(RUN_S, torque_limits=[np.full(6, 1e9)] * 4),
+        trajectory=traj,
+        distribution=dist,
+    )
     if r.status != "completed":
         raise RuntimeError(f"state recording run {r.status}: {r.events}")
     a = r.agents[0]
@@ -111,8 +119,10 @@ def profile_pass(make, ts, qs, dqs, top: int) -> str:
         short = file.split("site-packages/")[-1].split("src/")[-1]
         rows.append((tt, ct, nc, f"{short}:{line}({func})" if line else func))
     rows.sort(reverse=True)
-    lines = [f"  cProfile of one pass ({n} calls; profiled time {total / n * 1e6:.1f} us/call incl. profiler overhead)",
-             f"  {'own %':>6} {'own us/call':>11} {'cum us/call':>11} {'calls/step':>10}  function"]
+    lines = [
+        f"  cProfile of one pass ({n} calls; profiled time {total / n * 1e6:.1f} us/call incl. profiler overhead)",
+        f"  {'own %':>6} {'own us/call':>11} {'cum us/call':>11} {'calls/step':>10}  function",
+    ]
     for tt, ct, nc, name in rows[:top]:
         lines.append(f"  {100 * tt / total:6.1f} {tt / n * 1e6:11.2f} {ct / n * 1e6:11.2f} {nc / n:10.1f}  {name}")
     # Cumulative time of the project's own functions: the pipeline stages.
@@ -135,8 +145,10 @@ def main(argv=None) -> int:
     L, offs, dist, plant, q0, v0 = setup()
     facs = factories(L, offs, dist)
     states = {name: record_states(plant, q0, v0, dist, make, traj) for name, (make, traj) in facs.items()}
-    print(f"controller step time, agent 0 (UR5) of paper_four_ur5; states replayed from {RUN_S} s closed-loop "
-          f"runs ({len(states['ppc'][0]) - 1} timed calls per pass, {args.passes} passes)")
+    print(
+        f"controller step time, agent 0 (UR5) of paper_four_ur5; states replayed from {RUN_S} s closed-loop "
+        f"runs ({len(states['ppc'][0]) - 1} timed calls per pass, {args.passes} passes)"
+    )
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}")
     results = {}
     for name, (make, _) in facs.items():
@@ -148,8 +160,10 @@ def main(argv=None) -> int:
         finally:
             gc.enable()
         results[name] = samples
-    print(f"\n{'controller':<10} {'median us':>10} {'p99 us':>9} {'target us':>10} {'median/target':>14} "
-          f"{'p99/target':>11}")
+    print(
+        f"\n{'controller':<10} {'median us':>10} {'p99 us':>9} {'target us':>10} {'median/target':>14} "
+        f"{'p99/target':>11}"
+    )
     for name, s in results.items():
         med, p99, tgt = np.median(s), np.percentile(s, 99), TARGET_US[name]
         print(f"{name:<10} {med:10.1f} {p99:9.1f} {tgt:10.1f} {med / tgt:14.1f}x {p99 / tgt:10.1f}x")

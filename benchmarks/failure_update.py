@@ -14,14 +14,16 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains
-from coopmanip.control.base import AgentContext, GravityCompensation
+from coopmanip.control.base import AgentContext
+from coopmanip.control.gravity import GravityCompensation
 from coopmanip.control.ppc import Funnel, PPCController, PPCGains
 from coopmanip.conventions import rpy_from_matrix
 from coopmanip.models.grasp import LoadDistribution
 from coopmanip.models.layouts import four_ur5_box
+from coopmanip.models.trajectory import ConstantPose
+from coopmanip.sim.config import AgentFailure, SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import AgentFailure, SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose
+from coopmanip.sim.runner import simulate
 
 T_FAIL, DURATION = 0.3, 1.0
 
@@ -44,13 +46,23 @@ def main() -> None:
     for mode in ("limp", "release"):
         for name, make in makers.items():
             for update in (True, False):
-                ctrls = [make(AgentContext(i, a, g, offs, dist, L.obj, trajectory=hold, failures=[(T_FAIL, 1)]), update)
-                         for i, (a, g) in enumerate(zip(L.arms, L.grasps))]
-                r = simulate(plant, ctrls, q0, v0,
-                             SimulationConfig(DURATION, log_every=10, failures=[AgentFailure(1, T_FAIL, mode)]),
-                             trajectory=hold, distribution=dist)
+                ctrls = [
+                    make(AgentContext(i, a, g, offs, dist, L.obj, trajectory=hold, failures=[(T_FAIL, 1)]), update)
+                    for i, (a, g) in enumerate(zip(L.arms, L.grasps))
+                ]
+                r = simulate(
+                    plant,
+                    ctrls,
+                    q0,
+                    v0,
+                    SimulationConfig(DURATION, log_every=10, failures=[AgentFailure(1, T_FAIL, mode)]),
+                    trajectory=hold,
+                    distribution=dist,
+                )
                 err = np.linalg.norm(r.object_position - L.X_WO.translation, axis=1)[r.time >= T_FAIL]
-                print(f"{name:<22}{mode:<9}{'yes' if update else 'no':<8}{r.status:<11}{err.max():11.3e}{err[-1]:11.3e}")
+                print(
+                    f"{name:<22}{mode:<9}{'yes' if update else 'no':<8}{r.status:<11}{err.max():11.3e}{err[-1]:11.3e}"
+                )
 
 
 if __name__ == "__main__":

@@ -32,11 +32,18 @@ def main(n: int = 50) -> None:
 
     for _ in range(n):
         z1, z2 = cv.quat_normalize(rng.normal(size=4)), cv.quat_normalize(rng.normal(size=4))
-        rec("quat product = rotation product", np.abs(cv.matrix_from_quat(cv.quat_product(z1, z2))
-                                                     - cv.matrix_from_quat(z1) @ cv.matrix_from_quat(z2)).max())
+        rec(
+            "quat product = rotation product",
+            np.abs(
+                cv.matrix_from_quat(cv.quat_product(z1, z2)) - cv.matrix_from_quat(z1) @ cv.matrix_from_quat(z2)
+            ).max(),
+        )
         eta = np.array([rng.uniform(-3, 3), np.sign(rng.normal()) * (np.pi / 2 - 1e-3), rng.uniform(-3, 3)])
         R = cv.matrix_from_rpy(eta)
-        rec("rpy round trip, 1e-3 rad from pitch +-pi/2 (matrix)", np.abs(cv.matrix_from_rpy(cv.rpy_from_matrix(R)) - R).max())
+        rec(
+            "rpy round trip, 1e-3 rad from pitch +-pi/2 (matrix)",
+            np.abs(cv.matrix_from_rpy(cv.rpy_from_matrix(R)) - R).max(),
+        )
         rec("rpy round trip, 1e-3 rad from pitch +-pi/2 (angles)", np.abs(cv.rpy_from_matrix(R) - eta).max())
         th = rng.uniform(-1.5, 1.5)
         J = cv.representation_jacobian(np.array([0.0, th, 0.0]))
@@ -51,7 +58,9 @@ def main(n: int = 50) -> None:
         for _ in range(n):
             q = arm.home() + rng.uniform(-0.5, 0.5, arm.nv)
             v, vr, ar = (rng.normal(size=arm.nv) for _ in range(3))
-            Jfd = (A.ee_placement(arm, d, q + H * v).translation - A.ee_placement(arm, d, q - H * v).translation) / (2 * H)
+            Jfd = (A.ee_placement(arm, d, q + H * v).translation - A.ee_placement(arm, d, q - H * v).translation) / (
+                2 * H
+            )
             rec(f"{name}: J v vs FD (linear)", np.abs(A.ee_jacobian(arm, d, q)[:3] @ v - Jfd).max())
             Jd = (A.ee_jacobian(arm, d, q + H * v) - A.ee_jacobian(arm, d, q - H * v)) / (2 * H)
             rec(f"{name}: Jdot vs FD", np.abs(A.ee_jacobian_dot(arm, d, q, v) - Jd).max())
@@ -59,7 +68,10 @@ def main(n: int = 50) -> None:
             N = Md - 2 * A.coriolis_matrix(arm, d, q, v)
             rec(f"{name}: joint Mdot - 2C skew (FD)", np.abs(N + N.T).max())
             rhs = A.mass_matrix(arm, d, q) @ ar + A.coriolis_matrix(arm, d, q, v) @ vr + A.gravity_torque(arm, d, q)
-            rec(f"{name}: joint Y theta = M a_r + C v_r + g", np.abs(A.joint_regressor(arm, d, q, v, vr, ar) @ theta - rhs).max())
+            rec(
+                f"{name}: joint Y theta = M a_r + C v_r + g",
+                np.abs(A.joint_regressor(arm, d, q, v, vr, ar) @ theta - rhs).max(),
+            )
             if not arm.is_redundant:
                 td = A.task_dynamics(arm, d, q, v)
                 Mt = (A.task_dynamics(arm, d, q + H * v, v).M - A.task_dynamics(arm, d, q - H * v, v).M) / (2 * H)
@@ -67,8 +79,10 @@ def main(n: int = 50) -> None:
                 rec(f"{name}: task Mdot - 2C skew (FD, relative)", np.abs(N + N.T).max() / np.abs(td.M).max())
                 k = arm.task.dim
                 vt, at = rng.normal(size=k), rng.normal(size=k)
-                rec(f"{name}: task Y theta = M a_r + C v_r + g",
-                    np.abs(A.task_regressor(arm, d, q, v, vt, at) @ theta - (td.M @ at + td.C @ vt + td.g)).max())
+                rec(
+                    f"{name}: task Y theta = M a_r + C v_r + g",
+                    np.abs(A.task_regressor(arm, d, q, v, vt, at) @ theta - (td.M @ at + td.C @ vt + td.g)).max(),
+                )
 
     for _ in range(n):
         b = box(tuple(rng.uniform(0.05, 0.5, 3)), rng.uniform(0.5, 3))
@@ -101,7 +115,10 @@ def main(n: int = 50) -> None:
             st = solve_chain_state(lay.arms, datas, lay.grasps, lay.X_WO, v_O)
             for a, d, g, q, v in zip(lay.arms, datas, lay.grasps, st.q, st.v):
                 X_WE = A.ee_placement(a, d, q)
-                rec(f"{task.name}: object pose from each agent", np.abs((X_WE * g.X_EO).homogeneous - lay.X_WO.homogeneous).max())
+                rec(
+                    f"{task.name}: object pose from each agent",
+                    np.abs((X_WE * g.X_EO).homogeneous - lay.X_WO.homogeneous).max(),
+                )
             ag = lambda qs: [AgentState(a, d, g, q, v) for a, d, g, q, v in zip(lay.arms, datas, lay.grasps, qs, st.v)]
             cd = coupled_dynamics(ag(st.q), lay.obj)
             Mp = coupled_dynamics(ag([q + H * v for q, v in zip(st.q, st.v)]), lay.obj).M

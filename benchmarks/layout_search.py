@@ -21,7 +21,7 @@ import pinocchio as pin
 from coopmanip.conventions import matrix_from_rpy
 from coopmanip.models.arm import inverse_kinematics, jacobian_condition, load_arm
 from coopmanip.models.grasp import Grasp
-from coopmanip.trajectory import paper_simulation_trajectory
+from coopmanip.models.trajectory import paper_simulation_trajectory
 
 
 def candidate(a: float, b: float, d: float, h: float):
@@ -30,11 +30,16 @@ def candidate(a: float, b: float, d: float, h: float):
     for sx in (1.0, -1.0):
         for sy in (1.0, -1.0):
             z_E, x_E = np.array([0.0, -sy, 0.0]), np.array([0.0, 0.0, 1.0])
-            g = Grasp.from_object_point(np.array([sx * a, sy * b, 0.0]), np.column_stack((x_E, np.cross(z_E, x_E), z_E)))
+            g = Grasp.from_object_point(
+                np.array([sx * a, sy * b, 0.0]), np.column_stack((x_E, np.cross(z_E, x_E), z_E))
+            )
             p_E = (X_ref * g.X_OE).translation
             side = np.sign(p_E[1] - X_ref.translation[1])
-            arms.append(load_arm("ur5", pin.SE3(pin.utils.rotate("z", -side * np.pi / 2),
-                                                np.array([p_E[0], p_E[1] + side * d, h]))))
+            arms.append(
+                load_arm(
+                    "ur5", pin.SE3(pin.utils.rotate("z", -side * np.pi / 2), np.array([p_E[0], p_E[1] + side * d, h]))
+                )
+            )
             grasps.append(g)
     return arms, grasps
 

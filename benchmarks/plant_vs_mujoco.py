@@ -129,12 +129,18 @@ def main(sim_seconds: float = 1.0, n_repeat: int = 3) -> None:
         )
     weld_pos, weld_rot = constraint_residual(plant, plant.create_data(), q_mj)
 
-    print(f"plant_vs_mujoco: four_ur5_box, {sim_seconds:g} s simulated at h = {H * 1e3:g} ms ({n} steps), "
-          f"best of {n_repeat}")
-    print(f"  python {platform.python_version()}, mujoco {mujoco.__version__}, pinocchio {pin.__version__}, "
-          f"{platform.machine()}")
-    print(f"  torques: static holding torques from the plant (min-norm closed-chain statics, "
-          f"residual {statics_res:.1e}), max |tau| = {np.abs(tau).max():.2f} N m")
+    print(
+        f"plant_vs_mujoco: four_ur5_box, {sim_seconds:g} s simulated at h = {H * 1e3:g} ms ({n} steps), "
+        f"best of {n_repeat}"
+    )
+    print(
+        f"  python {platform.python_version()}, mujoco {mujoco.__version__}, pinocchio {pin.__version__}, "
+        f"{platform.machine()}"
+    )
+    print(
+        f"  torques: static holding torques from the plant (min-norm closed-chain statics, "
+        f"residual {statics_res:.1e}), max |tau| = {np.abs(tau).max():.2f} N m"
+    )
     print(f"  {'engine':<34s} {'wall s / sim s':>15s} {'x real time':>12s} {'object drift at the end':>26s}")
     rows = (
         ("Pinocchio plant (rk4 + projection)", t_pin, drift["pinocchio"]),

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from coopmanip.runsetup import build_run
-from coopmanip.scenario import builtin_scenarios, load_scenario
+from coopmanip.app.build import build_run
+from coopmanip.app.scenario import builtin_scenarios, load_scenario
 from coopmanip.sim.runner import simulate
 
 
@@ -38,8 +38,13 @@ def main(duration: float = 2.0) -> None:
         r = simulate(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.trajectory, rs.distribution)
         loop = (time.perf_counter() - t0) / max(r.time[-1] + cfg.dt, 1e-9)
         t0 = time.perf_counter()
-        rb = simulate(rs.plant, [zero(a.nv) for a in rs.arms], rs.q0, rs.v0,
-                      dataclasses.replace(cfg, failures=[], log_every=max(cfg.log_every, 10)))
+        rb = simulate(
+            rs.plant,
+            [zero(a.nv) for a in rs.arms],
+            rs.q0,
+            rs.v0,
+            dataclasses.replace(cfg, failures=[], log_every=max(cfg.log_every, 10)),
+        )
         bare = (time.perf_counter() - t0) / max(rb.time[-1] + cfg.dt, 1e-9)
         print(f"{name:<24}{loop:12.3f}s{bare:11.3f}s{1 / loop:13.3f}{loop / bare:12.2f}  {r.status}")
     print("target paper-sim-adaptive: x real time >= 25 and loop/plant <= 3")

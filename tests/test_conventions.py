@@ -100,7 +100,7 @@ def test_euler_rate_matrix_maps_rpy_rates_to_world_omega(rng):
 
 
 def test_paper_J_O_norms(rng):
-    """NOTES.md: ||J_O|| = sqrt((|s|+1)/(1-s^2)), ||J_O^-1|| = sqrt(1+|s|) (abs missing in the paper)."""
+    """||J_O|| = sqrt((|s|+1)/(1-s^2)), ||J_O^-1|| = sqrt(1+|s|) (the paper drops the abs; docs/conventions.md)."""
     for th in np.concatenate((rng.uniform(-1.5, 1.5, 50), [0.0, 1.2, -1.2])):
         eta = np.array([rng.uniform(-3, 3), th, rng.uniform(-3, 3)])
         J = cv.representation_jacobian(eta)
@@ -120,7 +120,7 @@ def test_wrap_angle():
     assert np.all(w > -np.pi) and np.all(w <= np.pi)
     assert np.isclose(w[1], np.pi)  # (-pi, pi]: -pi maps to +pi
     assert np.allclose(np.cos(w), np.cos(a)) and np.allclose(np.sin(w), np.sin(a))
-    # The paper's desired roll -pi + 0.25 cos(0.5 t) (NOTES.md erratum 6).
+    # The paper's desired roll -pi + 0.25 cos(0.5 t) (erratum 6, docs/conventions.md).
     e = cv.wrap_angle(-np.pi - (-np.pi + 0.25 * np.cos(0.3)))
     assert np.isclose(e, -0.25 * np.cos(0.3))
     assert np.isclose(cv.wrap_angle(np.pi - (-np.pi + 0.1)), -0.1)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from coopmanip import plots
-from coopmanip.results import AgentRecord, SimulationResult
+from coopmanip import viz
+from coopmanip.io.results import AgentRecord, SimulationResult
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -42,18 +42,43 @@ def synthetic(kind, n_agents=2, limit=(3.0, 1.25, 1.25), k=3, T=300, duration=3.
         elif kind == "ppc":
             rho_s = 0.1 * np.exp(-0.5 * t)[:, None] * np.ones(k) + 0.01 * (1 + np.arange(k))
             rho_v = 1.0 * np.exp(-0.5 * t)[:, None] * np.ones(k) + 0.05
-            c = {"e_s": 0.6 * rho_s * np.cos(np.outer(t, np.ones(k)) + np.arange(k)),
-                 "rho_s": rho_s,
-                 "e_v": -0.5 * rho_v * np.sin(3 * np.outer(t, np.ones(k))),
-                 "rho_v": rho_v, "v_r": np.zeros((T, k)), "u": np.zeros((T, k))}
-        agents.append(AgentRecord(np.zeros((T, n)), np.zeros((T, n)), tau_cmd,
-                                  np.clip(tau_cmd, -np.asarray(limit), np.asarray(limit)), np.zeros((T, 6)), c,
-                                  {"robot": "synthetic", "torque_limit": np.asarray(limit, dtype=float),
-                                   "urdf_effort_limit": np.asarray(limit, dtype=float)}))
+            c = {
+                "e_s": 0.6 * rho_s * np.cos(np.outer(t, np.ones(k)) + np.arange(k)),
+                "rho_s": rho_s,
+                "e_v": -0.5 * rho_v * np.sin(3 * np.outer(t, np.ones(k))),
+                "rho_v": rho_v,
+                "v_r": np.zeros((T, k)),
+                "u": np.zeros((T, k)),
+            }
+        agents.append(
+            AgentRecord(
+                np.zeros((T, n)),
+                np.zeros((T, n)),
+                tau_cmd,
+                np.clip(tau_cmd, -np.asarray(limit), np.asarray(limit)),
+                np.zeros((T, 6)),
+                c,
+                {
+                    "robot": "synthetic",
+                    "torque_limit": np.asarray(limit, dtype=float),
+                    "urdf_effort_limit": np.asarray(limit, dtype=float),
+                },
+            )
+        )
     p = np.column_stack((0.3 + 0.01 * np.sin(t), np.zeros(T), 0.15 + 0.01 * np.cos(t)))
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (T, 1))
-    return SimulationResult(t, p, quat, np.zeros((T, 6)), p + 0.001, quat, np.zeros((T, 6)), agents,
-                            np.zeros((T, 6 * n_agents)), np.zeros(T))
+    return SimulationResult(
+        t,
+        p,
+        quat,
+        np.zeros((T, 6)),
+        p + 0.001,
+        quat,
+        np.zeros((T, 6)),
+        agents,
+        np.zeros((T, 6 * n_agents)),
+        np.zeros(T),
+    )
 
 
 def visible_axes(fig):
@@ -61,8 +86,9 @@ def visible_axes(fig):
 
 
 def limit_values(ax):
-    return sorted({round(float(y), 9) for ln in ax.get_lines() if ln.get_gid() == "torque_limit"
-                   for y in ln.get_ydata()})
+    return sorted(
+        {round(float(y), 9) for ln in ax.get_lines() if ln.get_gid() == "torque_limit" for y in ln.get_ydata()}
+    )
 
 
 def check_files(files, stems):
@@ -85,22 +111,23 @@ def all_makers():
     ad6 = synthetic("adaptive", n_agents=4, limit=(150.0,) * 6, k=6, torque_amp=60.0)
     pp6 = synthetic("ppc", n_agents=4, limit=(150.0,) * 6, k=6)
     return {
-        "adaptive": plots.make_adaptive_figures(ad6),
-        "ppc": plots.make_ppc_figures(pp6, earlier=synthetic("ppc", n_agents=4, limit=(150.0,) * 6, k=6, T=50,
-                                                             duration=0.5)),
-        "earlier": plots.make_earlier_torque_figure(pp6, t_max=0.1),
-        "exp_adaptive": plots.make_experiment_figures(ad, "adaptive"),
-        "exp_ppc": plots.make_experiment_figures(pp, "ppc"),
-        "generic": plots.make_generic_figures(ad),
+        "adaptive": viz.make_adaptive_figures(ad6),
+        "ppc": viz.make_ppc_figures(
+            pp6, earlier=synthetic("ppc", n_agents=4, limit=(150.0,) * 6, k=6, T=50, duration=0.5)
+        ),
+        "earlier": viz.make_earlier_torque_figure(pp6, t_max=0.1),
+        "exp_adaptive": viz.make_experiment_figures(ad, "adaptive"),
+        "exp_ppc": viz.make_experiment_figures(pp, "ppc"),
+        "generic": viz.make_generic_figures(ad),
     }
 
 
 def test_files_are_png_and_pdf(tmp_path):
     ad = synthetic("adaptive", n_agents=2, limit=(150.0,) * 3, k=3, torque_amp=60.0, T=100)
-    files = plots.adaptive_figures(ad, tmp_path, "sim_adaptive")
+    files = viz.adaptive_figures(ad, tmp_path, "sim_adaptive")
     check_files(files, ["sim_adaptive_errors", "sim_adaptive_adaptation", "sim_adaptive_torques"])
     assert [f.suffix for f in files] == [".png", ".pdf"] * 3
-    files = plots.earlier_torque_figure(ad, tmp_path / "sub", "earlier")
+    files = viz.earlier_torque_figure(ad, tmp_path / "sub", "earlier")
     check_files(files, ["earlier_earlier_torques"])
 
 
@@ -121,34 +148,39 @@ def test_every_axes_is_labelled_with_units_and_every_figure_has_a_legend():
 
 def test_torque_limit_lines_are_at_the_attribute_value():
     # Per-joint limits of the planar arms: one pair of lines per distinct value.
-    figs = plots.make_experiment_figures(synthetic("adaptive", torque_amp=0.8), "adaptive")
+    figs = viz.make_experiment_figures(synthetic("adaptive", torque_amp=0.8), "adaptive")
     axes = visible_axes(figs["torques"])
     assert len(axes) == 2
     for ax in axes:
         assert limit_values(ax) == [-3.0, -1.25, 1.25, 3.0]
         assert ax.get_ylim()[1] >= 3.0  # limits in view: the torques use > 20 % of them
     # Not hard-coded: another limit, another line.
-    for fig in plots.make_ppc_figures(synthetic("ppc", limit=(7.5, 7.5)))["torques"], \
-            plots.make_earlier_torque_figure(synthetic("ppc", limit=(7.5, 7.5)))["earlier_torques"]:
+    for fig in (
+        viz.make_ppc_figures(synthetic("ppc", limit=(7.5, 7.5)))["torques"],
+        viz.make_earlier_torque_figure(synthetic("ppc", limit=(7.5, 7.5)))["earlier_torques"],
+    ):
         for ax in visible_axes(fig):
             assert limit_values(ax) == [-7.5, 7.5]
     # Earlier PPC figure: 150 N m, time axis [0, t_max], commanded torques above the limit reported.
     r = synthetic("ppc", n_agents=4, limit=(150.0,) * 6, T=3001, duration=3.0, torque_amp=20.0)
     for a in r.agents:
         a.tau_cmd[:3, 1] = -201.0  # the earlier PPC's initial peak
-    fig = plots.make_earlier_torque_figure(r, t_max=0.01)["earlier_torques"]
+    fig = viz.make_earlier_torque_figure(r, t_max=0.01)["earlier_torques"]
     for i, ax in enumerate(visible_axes(fig)):
         assert limit_values(ax) == [-150.0, 150.0]
         x0, x1 = ax.get_xlim()
         assert x0 < 0.0 <= 0.01 < x1 < 0.011
-        drawn = max(float(np.max(ln.get_xdata())) for ln in ax.get_lines() if ln.get_gid() != "torque_limit"
-                    and len(ln.get_xdata()) > 2)
+        drawn = max(
+            float(np.max(ln.get_xdata()))
+            for ln in ax.get_lines()
+            if ln.get_gid() != "torque_limit" and len(ln.get_xdata()) > 2
+        )
         assert drawn <= 0.01 + 1e-12
         assert "above the limit in 3 of 11 samples" in ax.get_title()
 
 
 def test_small_torques_put_the_limit_off_scale_but_still_draw_it():
-    fig = plots.make_adaptive_figures(synthetic("adaptive", limit=(150.0,) * 3, torque_amp=5.0))["torques"]
+    fig = viz.make_adaptive_figures(synthetic("adaptive", limit=(150.0,) * 3, torque_amp=5.0))["torques"]
     for ax in visible_axes(fig):
         assert limit_values(ax) == [-150.0, 150.0]
         assert ax.get_ylim()[1] < 10.0 and "off scale" in ax.get_title()
@@ -157,7 +189,7 @@ def test_small_torques_put_the_limit_off_scale_but_still_draw_it():
 @pytest.mark.parametrize("k", [3, 6])
 def test_funnels_are_drawn_at_plus_minus_rho(k):
     r = synthetic("ppc", k=k, limit=(1.0,) * k)
-    figs = plots.make_ppc_figures(r)
+    figs = viz.make_ppc_figures(r)
     c = r.agents[0].controller
     for name, e_key, r_key in (("pose_errors", "e_s", "rho_s"), ("velocity_errors", "e_v", "rho_v")):
         axes = visible_axes(figs[name])
@@ -181,10 +213,13 @@ def test_funnels_are_drawn_at_plus_minus_rho(k):
 def test_earlier_ppc_is_overlaid_in_another_colour():
     r, earlier = synthetic("ppc", k=6, limit=(1.0,)), synthetic("ppc", k=6, limit=(1.0,), T=80, duration=0.8, seed=1)
     earlier.agents[0].controller["e_s"] *= 0.5
-    fig = plots.make_ppc_figures(r, earlier=earlier)["pose_errors"]
+    fig = viz.make_ppc_figures(r, earlier=earlier)["pose_errors"]
     for j, ax in enumerate(visible_axes(fig)):
-        mine = [ln for ln in ax.get_lines() if ln.get_label() and "earlier" not in ln.get_label()
-                and ln.get_label().startswith("$e_")]
+        mine = [
+            ln
+            for ln in ax.get_lines()
+            if ln.get_label() and "earlier" not in ln.get_label() and ln.get_label().startswith("$e_")
+        ]
         theirs = [ln for ln in ax.get_lines() if "earlier PPC" in ln.get_label() and ln.get_label().startswith("$e_")]
         assert len(mine) == 1 and len(theirs) == 1
         np.testing.assert_array_equal(theirs[0].get_ydata(), earlier.agents[0].controller["e_s"][:, j])
@@ -197,7 +232,7 @@ def test_earlier_ppc_is_overlaid_in_another_colour():
 
 def test_adaptive_errors_have_a_zoomed_inset_of_the_late_part():
     r = synthetic("adaptive", k=6, limit=(150.0,) * 6)
-    fig = plots.make_adaptive_figures(r)["errors"]
+    fig = viz.make_adaptive_figures(r)["errors"]
     axes = visible_axes(fig)
     assert [ax.get_ylabel() for ax in axes][:3] == [r"$e_p$ [m]", r"$e_\varphi$ [-]", r"$\|e_\varepsilon\|$ [-]"]
     for ax in axes:
@@ -215,41 +250,43 @@ def test_adaptive_errors_have_a_zoomed_inset_of_the_late_part():
 def test_adaptation_norms_with_and_without_true_parameters():
     r = synthetic("adaptive", k=3)
     tp = {"theta_i": [np.ones(10), np.ones(10)], "theta_O": np.full(10, 2.0), "dbar_i": 0.3, "dbar_O": [0.4] * 3}
-    fig = plots.make_adaptive_figures(r, true_params=tp)["adaptation"]
+    fig = viz.make_adaptive_figures(r, true_params=tp)["adaptation"]
     a_theta, a_d = visible_axes(fig)
     lines = {ln.get_label(): ln.get_ydata() for ln in a_theta.get_lines()}
     expected = np.linalg.norm(r.agents[1].controller["theta_hat"] - 1.0, axis=1)
     np.testing.assert_allclose(lines[r"$\|\hat\vartheta_1 - \vartheta_1\|$"], expected)
     assert "adaptation error norms" in a_theta.get_title()
     lines = {ln.get_label(): ln.get_ydata() for ln in a_d.get_lines()}
-    np.testing.assert_allclose(lines[r"$\|\hat d_O - \bar d_O\|$ (agent 0)"],
-                               np.linalg.norm(r.agents[0].controller["d_O_hat"] - 0.4, axis=1))
+    np.testing.assert_allclose(
+        lines[r"$\|\hat d_O - \bar d_O\|$ (agent 0)"], np.linalg.norm(r.agents[0].controller["d_O_hat"] - 0.4, axis=1)
+    )
     # Without the truth, the estimates' norms, and the title says so.
-    a_theta, _ = visible_axes(plots.make_adaptive_figures(r)["adaptation"])
+    a_theta, _ = visible_axes(viz.make_adaptive_figures(r)["adaptation"])
     lines = {ln.get_label(): ln.get_ydata() for ln in a_theta.get_lines()}
-    np.testing.assert_allclose(lines[r"$\|\hat\vartheta_0\|$"],
-                               np.linalg.norm(r.agents[0].controller["theta_hat"], axis=1))
+    np.testing.assert_allclose(
+        lines[r"$\|\hat\vartheta_0\|$"], np.linalg.norm(r.agents[0].controller["theta_hat"], axis=1)
+    )
     assert "true values not given" in a_theta.get_title()
     with pytest.raises(ValueError, match="one entry per agent"):
-        plots.make_adaptive_figures(r, true_params={"theta_i": [np.ones(10)]})
+        viz.make_adaptive_figures(r, true_params={"theta_i": [np.ones(10)]})
     with pytest.raises(ValueError, match="unknown keys"):
-        plots.make_adaptive_figures(r, true_params={"theta": 1.0})
+        viz.make_adaptive_figures(r, true_params={"theta": 1.0})
 
 
 def test_wrong_controller_is_refused():
     with pytest.raises(ValueError, match="internals"):
-        plots.make_ppc_figures(synthetic("adaptive"))
+        viz.make_ppc_figures(synthetic("adaptive"))
     with pytest.raises(ValueError, match="adaptive' or 'ppc"):
-        plots.make_experiment_figures(synthetic("ppc"), "pid")
+        viz.make_experiment_figures(synthetic("ppc"), "pid")
 
 
 def test_thinning_keeps_torque_peaks():
     r = synthetic("none", n_agents=1, limit=(150.0,), T=40001, duration=40.0, torque_amp=1.0)
     r.agents[0].tau_cmd[12345, 0] = 140.0
-    fig = plots.make_generic_figures(r)["torques"]
+    fig = viz.make_generic_figures(r)["torques"]
     (ax,) = visible_axes(fig)
     (ln,) = [ln for ln in ax.get_lines() if ln.get_label() == "joint 1"]
-    assert len(ln.get_ydata()) <= plots._MAX_POINTS + 20
+    assert len(ln.get_ydata()) <= viz.style._MAX_POINTS + 20
     assert ln.get_ydata().max() == 140.0
 
 
@@ -257,7 +294,7 @@ def test_generic_figures_without_a_desired_trajectory(tmp_path):
     r = synthetic("none", n_agents=1, limit=(5.0, 5.0))
     r.desired_position[:] = np.nan
     r.desired_quat_wxyz[:] = np.nan
-    files = plots.generic_figures(r, tmp_path, "plain")
+    files = viz.generic_figures(r, tmp_path, "plain")
     check_files(files, ["plain_pose", "plain_torques"])
 
 
@@ -268,9 +305,10 @@ def test_real_planar_run_through_hdf5(tmp_path):
     from coopmanip.conventions import rpy_from_matrix
     from coopmanip.models.grasp import LoadDistribution
     from coopmanip.models.layouts import two_planar_widowx
+    from coopmanip.models.trajectory import ConstantPose
+    from coopmanip.sim.config import SimulationConfig
     from coopmanip.sim.plant import build_plant, consistent_state
-    from coopmanip.sim.runner import SimulationConfig, simulate
-    from coopmanip.trajectory import ConstantPose
+    from coopmanip.sim.runner import simulate
 
     L = two_planar_widowx()
     offs = [g.p_EO_O for g in L.grasps]
@@ -279,14 +317,16 @@ def test_real_planar_run_through_hdf5(tmp_path):
     q0, v0 = consistent_state(plant, L.X_WO)
     traj = ConstantPose(L.X_WO.translation + [0.01, 0.0, 0.01], rpy_from_matrix(L.X_WO.rotation) + [0, 0.05, 0])
     gains = AdaptiveGains(k_p=5, k_zeta=5, K_v=[3.5, 0.5, 0.5])
-    ctrls = [AdaptiveController(AgentContext(i, a, g, offs, dist, L.obj, trajectory=traj), gains)
-             for i, (a, g) in enumerate(zip(L.arms, L.grasps))]
+    ctrls = [
+        AdaptiveController(AgentContext(i, a, g, offs, dist, L.obj, trajectory=traj), gains)
+        for i, (a, g) in enumerate(zip(L.arms, L.grasps))
+    ]
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.3, log_every=5), trajectory=traj, distribution=dist)
     r = SimulationResult.load(r.save(tmp_path / "run.h5"))
-    files = plots.generic_figures(r, tmp_path / "figs", "run")
+    files = viz.generic_figures(r, tmp_path / "figs", "run")
     check_files(files, ["run_pose", "run_torques", "run_adaptive_errors", "run_adaptive_adaptation"])
     # The experiment's limits 3 / 1.25 / 1.25 N m come from the run's attributes.
-    figs = plots.make_experiment_figures(r, "adaptive")
+    figs = viz.make_experiment_figures(r, "adaptive")
     for ax in visible_axes(figs["torques"]):
         assert limit_values(ax) == [-3.0, -1.25, 1.25, 3.0]
     # Planar view: position errors x and z only, the pitch component of e_eps, three twist components.
@@ -301,12 +341,12 @@ def test_no_pyplot_and_no_printing(tmp_path):
         "import sys, io, contextlib\n"
         "sys.path.insert(0, %r)\n"
         "from test_plots import synthetic\n"
-        "from coopmanip import plots\n"
+        "from coopmanip import viz\n"
         "buf = io.StringIO()\n"
         "with contextlib.redirect_stdout(buf):\n"
-        "    figs = plots.make_adaptive_figures(synthetic('adaptive', T=50))\n"
-        "    figs.update(plots.make_ppc_figures(synthetic('ppc', T=50)))\n"
-        "    plots.save_figures({'torques': figs['torques']}, %r, 'x')\n"
+        "    figs = viz.make_adaptive_figures(synthetic('adaptive', T=50))\n"
+        "    figs.update(viz.make_ppc_figures(synthetic('ppc', T=50)))\n"
+        "    viz.save_figures({'torques': figs['torques']}, %r, 'x')\n"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot was imported'\n"
         "assert buf.getvalue() == '', buf.getvalue()\n"
     ) % (str(__import__("pathlib").Path(__file__).parent), str(tmp_path))
@@ -317,23 +357,30 @@ def test_no_pyplot_and_no_printing(tmp_path):
 
 def test_scenario_figures_follow_the_scenario(tmp_path, monkeypatch):
     from pathlib import Path
-    from types import SimpleNamespace as NS
 
     # Which figures, not how they look (drawn above): skip the rendering.
-    monkeypatch.setattr(plots, "save_figures", lambda figs, outdir, prefix="", **kw: [
-        Path(outdir) / f"{prefix}_{n}.{ext}" for n in figs for ext in ("png", "pdf")])
+    monkeypatch.setattr(
+        viz.style,
+        "save_figures",
+        lambda figs, outdir, prefix="", **kw: [
+            Path(outdir) / f"{prefix}_{n}.{ext}" for n in figs for ext in ("png", "pdf")
+        ],
+    )
 
     def scn(figures, kind):
-        return NS(name="s", controller=NS(kind=kind), outputs=NS(figures=figures, compare_with=None))
+        return dict(name="s", family=figures, controller=kind)
 
     ad, pp = synthetic("adaptive", T=40), synthetic("ppc", T=40)
     stems = lambda files: sorted({f.stem for f in files})  # noqa: E731
-    assert plots.scenario_figures(ad, scn("none", "adaptive"), tmp_path) == []
-    assert stems(plots.scenario_figures(ad, scn("auto", "adaptive"), tmp_path / "a")) == \
-        ["s_adaptation", "s_errors", "s_torques"]
-    assert stems(plots.scenario_figures(pp, scn("experiment", "ppc"), tmp_path / "b")) == ["s_errors", "s_torques"]
+    assert viz.scenario_figures(ad, tmp_path, **scn("none", "adaptive")) == []
+    assert stems(viz.scenario_figures(ad, tmp_path / "a", **scn("auto", "adaptive"))) == [
+        "s_adaptation",
+        "s_errors",
+        "s_torques",
+    ]
+    assert stems(viz.scenario_figures(pp, tmp_path / "b", **scn("experiment", "ppc"))) == ["s_errors", "s_torques"]
     # Truth of the wrong size: drawn anyway, with the estimates' norms.
-    files = plots.scenario_figures(ad, scn("adaptive", "adaptive"), tmp_path / "c", {"theta_O": np.ones(3)})
+    files = viz.scenario_figures(ad, tmp_path / "c", **scn("adaptive", "adaptive"), true_params={"theta_O": np.ones(3)})
     assert len(files) == 6
     # Asked for PPC figures of an adaptive run: the generic set.
-    assert "s_pose" in stems(plots.scenario_figures(ad, scn("ppc", "adaptive"), tmp_path / "d"))
+    assert "s_pose" in stems(viz.scenario_figures(ad, tmp_path / "d", **scn("ppc", "adaptive")))

@@ -14,8 +14,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
-from coopmanip import report
-from coopmanip.report import Claim, write_report
+from coopmanip.viz import report
+from coopmanip.viz.report import Claim, write_report
 
 RED = (1.0, 0.0, 0.0)
 
@@ -36,14 +36,25 @@ def pngs(tmp_path):
 def sample(tmp_path, pngs, **kw):
     claims = [
         Claim("PPC errors stay in their funnels", "max |e|/rho = 0.86", True, figures=[pngs[0]]),
-        Claim("torques <= 150 N m", "max |tau| = 201 N m", False, note="earlier PPC <g_s = 1> & t < 1 ms",
-              figures=[pngs[1]]),
+        Claim(
+            "torques <= 150 N m",
+            "max |tau| = 201 N m",
+            False,
+            note="earlier PPC <g_s = 1> & t < 1 ms",
+            figures=[pngs[1]],
+        ),
         Claim("experiment on hardware", "-", None, note="no hardware"),
     ]
-    args = dict(title="Reproduction <Verginis et al.> & co", claims=claims,
-                scenario_table=[{"scenario": "ppc_sim", "duration": "40 s"},
-                                {"scenario": "<script>alert(1)</script>", "duration": "1 s", "extra": "a&b"}],
-                figures={"PPC <simulation>": [pngs[0]]}, notes=["dt = 1 ms", "x < y & \"quoted\""])
+    args = dict(
+        title="Reproduction <Verginis et al.> & co",
+        claims=claims,
+        scenario_table=[
+            {"scenario": "ppc_sim", "duration": "40 s"},
+            {"scenario": "<script>alert(1)</script>", "duration": "1 s", "extra": "a&b"},
+        ],
+        figures={"PPC <simulation>": [pngs[0]]},
+        notes=["dt = 1 ms", 'x < y & "quoted"'],
+    )
     args.update(kw)
     return write_report(tmp_path / "out" / "report.html", **args)
 
@@ -98,6 +109,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, pngs, monkeypatch):
     (tmp_path / "fake.png").write_text("not a png")
     with pytest.raises(ValueError, match="not a PNG"):
         sample(tmp_path, pngs, figures={"x": [tmp_path / "fake.png"]})
+
     # A failure at the rename: the old report stays whole, the temporary file is removed.
     def boom(src, dst):
         raise OSError("disk full")
@@ -119,22 +131,39 @@ def test_claim_figures_not_in_a_section_get_their_own(tmp_path, pngs):
     assert len(re.findall(r"<img ", text)) == 2
 
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--hide-scrollbars"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--hide-scrollbars",
+]
 
 
 def test_chromium_renders_the_report(tmp_path, pngs):
     chromium = shutil.which("chromium")
     if chromium is None:
-        pytest.fail("chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh) "
-                    "to install Debian's chromium; CI installs it before the tests")
+        pytest.fail(
+            "chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh) "
+            "to install Debian's chromium; CI installs it before the tests"
+        )
     path = sample(tmp_path, pngs)
     shot = tmp_path / "shot.png"
-    cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}",
-           "--window-size=1280,2000", path.resolve().as_uri()]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path,
-                         env={**os.environ, "HOME": str(tmp_path)})
+    cmd = [
+        chromium,
+        *CHROMIUM_FLAGS,
+        f"--user-data-dir={tmp_path / 'profile'}",
+        f"--screenshot={shot}",
+        "--window-size=1280,2000",
+        path.resolve().as_uri(),
+    ]
+    out = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path, env={**os.environ, "HOME": str(tmp_path)}
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert shot.exists(), out.stderr[-2000:]
     img = imread(shot)
@@ -145,9 +174,10 @@ def test_chromium_renders_the_report(tmp_path, pngs):
     # The embedded figure is drawn: the 400 x 200 px solid red PNG shows up (scaled at most to the page width).
     red = (rgb[..., 0] > 0.9) & (rgb[..., 1] < 0.1) & (rgb[..., 2] < 0.1)
     assert red.sum() > 0.5 * 400 * 200, red.sum()
+
     # The verdict colours of the CSS are applied (green "holds" and red "does not hold" cells).
     def has(color_hex):
-        c = np.array([int(color_hex[i:i + 2], 16) for i in (0, 2, 4)]) / 255
+        c = np.array([int(color_hex[i : i + 2], 16) for i in (0, 2, 4)]) / 255
         return int((np.abs(rgb - c) < 0.02).all(axis=2).sum())
 
     assert has("dafbe1") > 200 and has("ffebe9") > 200

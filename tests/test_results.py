@@ -6,11 +6,13 @@ import h5py
 import numpy as np
 import pytest
 
-from coopmanip.control.base import AgentContext, GravityCompensation
+from coopmanip.control.base import AgentContext
+from coopmanip.control.gravity import GravityCompensation
+from coopmanip.io.results import SimulationResult
 from coopmanip.models.grasp import LoadDistribution
-from coopmanip.results import SimulationResult
+from coopmanip.sim.config import AgentFailure, SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import AgentFailure, SimulationConfig, simulate
+from coopmanip.sim.runner import simulate
 
 
 @pytest.fixture(scope="module")
@@ -21,15 +23,31 @@ def result(two_planar):
     plant = build_plant(arms, grasps, obj)
     q0, v0 = consistent_state(plant, X_WO)
     ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))]
-    return simulate(plant, ctrls, q0, v0, SimulationConfig(0.02, failures=[AgentFailure(1, 0.01)]),
-                    distribution=dist, scenario="name = 'test'\n")
+    return simulate(
+        plant,
+        ctrls,
+        q0,
+        v0,
+        SimulationConfig(0.02, failures=[AgentFailure(1, 0.01)]),
+        distribution=dist,
+        scenario="name = 'test'\n",
+    )
 
 
 def test_round_trip(result, tmp_path):
     path = result.save(tmp_path / "out" / "results.h5")
     back = SimulationResult.load(path)
-    for name in ("time", "object_position", "object_quat_wxyz", "object_twist", "desired_position",
-                 "desired_quat_wxyz", "desired_twist", "internal_wrench", "constraint_residual"):
+    for name in (
+        "time",
+        "object_position",
+        "object_quat_wxyz",
+        "object_twist",
+        "desired_position",
+        "desired_quat_wxyz",
+        "desired_twist",
+        "internal_wrench",
+        "constraint_residual",
+    ):
         assert np.array_equal(getattr(back, name), getattr(result, name), equal_nan=True), name
     for a, b in zip(result.agents, back.agents):
         for name in ("q", "dq", "tau_cmd", "tau", "wrench"):
@@ -47,10 +65,23 @@ def test_round_trip(result, tmp_path):
 def test_layout_is_the_documented_one(result, tmp_path):
     path = result.save(tmp_path / "r.h5")
     with h5py.File(path) as f:
-        for ds in ("time", "object/position", "object/quat_wxyz", "object/twist", "desired/position",
-                   "desired/quat_wxyz", "desired/twist", "internal_wrench", "constraint_residual",
-                   "agents/0/q", "agents/0/dq", "agents/0/tau_cmd", "agents/0/tau", "agents/0/wrench",
-                   "agents/1/controller/u"):
+        for ds in (
+            "time",
+            "object/position",
+            "object/quat_wxyz",
+            "object/twist",
+            "desired/position",
+            "desired/quat_wxyz",
+            "desired/twist",
+            "internal_wrench",
+            "constraint_residual",
+            "agents/0/q",
+            "agents/0/dq",
+            "agents/0/tau_cmd",
+            "agents/0/tau",
+            "agents/0/wrench",
+            "agents/1/controller/u",
+        ):
             assert ds in f, ds
         T = f["time"].shape[0]
         assert f["object/quat_wxyz"].shape == (T, 4) and f["internal_wrench"].shape == (T, 12)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from coopmanip.app.build import build_run
+from coopmanip.app.scenario import PoseSpec, ScenarioError, load_scenario, parse_scenario
 from coopmanip.conventions import quat_from_rpy
-from coopmanip.runsetup import build_run, make_trajectory
-from coopmanip.scenario import PoseSpec, ScenarioError, load_scenario, parse_scenario
-from coopmanip.trajectory import MinimumJerkWaypoints, paper_simulation_trajectory
+from coopmanip.models.trajectory import MinimumJerkWaypoints, paper_simulation_trajectory
 
 
 def test_orientation_forms_agree(rng):
@@ -23,8 +23,9 @@ def test_orientation_forms_agree(rng):
 
 
 def test_minimum_jerk_waypoints_rest_to_rest():
-    traj = MinimumJerkWaypoints((0.0, 1.0, 3.0), ((0, 0, 0), (0.1, 0.2, 0.0), (0.1, 0.2, 0.3)),
-                                ((0, 0, 0), (0, 0.3, 0), (0, 0.3, 3.1)))
+    traj = MinimumJerkWaypoints(
+        (0.0, 1.0, 3.0), ((0, 0, 0), (0.1, 0.2, 0.0), (0.1, 0.2, 0.3)), ((0, 0, 0), (0, 0.3, 0), (0, 0.3, 3.1))
+    )
     for t in (0.0, 1.0, 3.0):
         s = traj.sample(t)
         assert np.allclose(s.v, 0, atol=1e-12) and np.allclose(s.a[:3], 0, atol=1e-12)
@@ -40,7 +41,7 @@ def test_minimum_jerk_waypoints_rest_to_rest():
 
 
 def test_paper_simulation_trajectory_numbers():
-    """NOTES.md: p_d, eta_d of the simulation section."""
+    """The paper (docs/conventions.md): p_d, eta_d of the simulation section."""
     traj = paper_simulation_trajectory(np.pi / 6)
     for t in (0.0, 1.3, 7.0):
         s = traj.sample(t)
@@ -54,7 +55,7 @@ def test_paper_simulation_trajectory_numbers():
 def test_builtin_sim_scenarios_state_the_papers_numbers(name, amp):
     scn, _ = load_scenario(name)
     ref = paper_simulation_trajectory(amp)
-    traj = make_trajectory(scn.trajectory)
+    traj = scn.trajectory.to_domain()
     for t in (0.0, 3.3, 17.0):
         assert np.allclose(traj.sample(t).p, ref.sample(t).p) and np.allclose(traj.sample(t).eta, ref.sample(t).eta)
     assert np.allclose(scn.initial.position, [-0.225, -0.612, 0.161])
@@ -92,4 +93,6 @@ def test_errors_name_the_field():
     with pytest.raises(ScenarioError, match=r"controller: .*adaptive"):
         parse_scenario(base.replace('kind = "adaptive"', 'kind = "fuzzy"'))
     with pytest.raises(ScenarioError, match=r"arms\[1\]\.grasp"):
-        parse_scenario(base.replace('grasp = { position = [0.0675, 0.0, 0.0], rpy = [0.0, 0.0, 3.141592653589793] }', ""))
+        parse_scenario(
+            base.replace("grasp = { position = [0.0675, 0.0, 0.0], rpy = [0.0, 0.0, 3.141592653589793] }", "")
+        )

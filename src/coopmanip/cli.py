@@ -1,9 +1,11 @@
-"""Command-line interface ``coopmanip``. The library logs; only this module prints.
+"""Command-line interface ``coopmanip``: parses, calls the library, prints. Only this module prints.
 
-Bad input (scenario, robot, grasp, funnel, output folder) ends with one line
-``coopmanip: error: ...`` naming the field and the fix, exit status 2, and no
-output left behind. A run that a controller stops (a funnel left) or that
-diverges still writes its results, reports the event and exits with 1.
+Exit status: 0 done; 1 a run that a controller stopped (a funnel left) or
+that diverged (its results are still written, the event is printed); 2 bad
+input (scenario, robot, grasp, funnel, output folder: one line
+``coopmanip: error: ...`` naming the field and the fix, nothing left
+behind); 3 an internal error (a bug: one line without ``-v``, the traceback
+with it); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -12,15 +14,19 @@ import argparse
 import json
 import logging
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .outputs import BadInput, commit_output, discard_output, prepare_output
+from .errors import InputError
+from .io.outputs import BadInput, commit_output, discard_output, prepare_output
 
-EXIT_BAD_INPUT = 2
 EXIT_RUN_STOPPED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
 
 
 def _err(msg: str) -> int:
@@ -55,13 +61,13 @@ class Progress:
 
 
 def _load(name: str):
-    from .scenario import load_scenario
+    from .app.scenario import load_scenario
 
     return load_scenario(name)
 
 
 def cmd_list(args) -> int:
-    from .scenario import builtin_scenarios
+    from .app.scenario import builtin_scenarios
 
     for name in builtin_scenarios():
         scn, _ = _load(name)
@@ -88,7 +94,7 @@ def _print_check(rep) -> None:
 
 
 def cmd_check(args) -> int:
-    from .check import check_scenario
+    from .app.check import check_scenario
 
     scn, text = _load(args.scenario)
     rep = check_scenario(scn, text)
@@ -108,11 +114,22 @@ def _summary(metrics: dict) -> str:
     ]
     if "max_position_error_m" in metrics:
         rows += [
-            ("max / steady position error", f"{metrics['max_position_error_m']:.4g} / {metrics['steady_position_error_m']:.4g} m"),
-            ("max / steady orientation error",
-             f"{metrics['max_orientation_error_rad']:.4g} / {metrics['steady_orientation_error_rad']:.4g} rad"),
-            ("funnel ratio (pose / velocity)", f"{metrics['funnel_ratio_max']} / {metrics['velocity_funnel_ratio_max']}"),
-            ("torque ratio (limit / URDF)", f"{metrics['torque_ratio_max']:.3g} / {metrics['torque_ratio_urdf_max']:.3g}"),
+            (
+                "max / steady position error",
+                f"{metrics['max_position_error_m']:.4g} / {metrics['steady_position_error_m']:.4g} m",
+            ),
+            (
+                "max / steady orientation error",
+                f"{metrics['max_orientation_error_rad']:.4g} / {metrics['steady_orientation_error_rad']:.4g} rad",
+            ),
+            (
+                "funnel ratio (pose / velocity)",
+                f"{metrics['funnel_ratio_max']} / {metrics['velocity_funnel_ratio_max']}",
+            ),
+            (
+                "torque ratio (limit / URDF)",
+                f"{metrics['torque_ratio_max']:.3g} / {metrics['torque_ratio_urdf_max']:.3g}",
+            ),
             ("torque peaks", ", ".join(f"{p:.1f}" for p in metrics["torque_peak_Nm"]) + " N m"),
             ("saturated fraction", f"{metrics['saturated_fraction']:.3g}"),
             ("internal wrench rms", f"{metrics['internal_wrench_rms']:.3g}"),
@@ -122,61 +139,33 @@ def _summary(metrics: dict) -> str:
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
 
-def run_scenario(name: str, out: Path, duration: float | None = None, figures: bool = True,
-                 progress: bool = True) -> tuple[dict, int]:
-    """Run one scenario into ``out`` (results.h5, metrics.json, figures/). Returns (metrics, exit code)."""
-    from .check import check_scenario
-    from .metrics import compute_metrics
-    from .sim.runner import simulate
-
-    scn, text = _load(name)
-    if duration is not None:
-        if not (np.isfinite(duration) and duration > 0):
-            raise BadInput(f"--duration {duration}: give a positive number of seconds")
-        scn = scn.model_copy(update={"simulation": scn.simulation.model_copy(update={"duration": float(duration)})})
-    staging = prepare_output(out)
-    try:
-        rep = check_scenario(scn, text)
-        if not rep.ok:
-            raise BadInput(rep.problems[0])
-        for w in rep.warnings:
-            print(f"coopmanip: warning: {w}", file=sys.stderr)
-        rs = rep.setup
-        res = simulate(rs.plant, rs.controllers, rs.q0, rs.v0, rs.config, rs.disturbances, rs.trajectory,
-                       rs.distribution, text, Progress(scn.name) if progress else None)
-        res.save(staging / "results.h5")
-        metrics = compute_metrics(res, scn.name, scn.controller.kind, backend=scn.simulation.backend)
-        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        if figures and scn.outputs.figures != "none":
-            from .plots import scenario_figures
-
-            scenario_figures(res, scn, staging / "figures", rs.true_params)
-        commit_output(staging, Path(out))
-    except BaseException:
-        discard_output(staging)
-        raise
-    code = 0
-    if res.status != "completed":
-        for e in res.events:
-            if e.kind in ("controller_stop", "non_finite", "singular_configuration"):
-                print(f"coopmanip: run {res.status}: {e.message}", file=sys.stderr)
-        code = EXIT_RUN_STOPPED
-    return metrics, code
+def _print_stops(outcome) -> None:
+    for e in outcome.stops:
+        print(f"coopmanip: run {outcome.status}: {e.message}", file=sys.stderr)
 
 
 def cmd_run(args) -> int:
-    metrics, code = run_scenario(args.scenario, Path(args.out), args.duration, not args.no_figures)
-    print(f"{metrics['scenario']} ({metrics['controller']}) -> {args.out}")
-    print(_summary(metrics))
-    return code
+    from .app.run import run
+
+    scn, text = _load(args.scenario)
+    outcome = run(
+        scn, Path(args.out), text=text, duration=args.duration, figures=not args.no_figures, progress=Progress(scn.name)
+    )
+    for w in outcome.warnings:
+        print(f"coopmanip: warning: {w}", file=sys.stderr)
+    _print_stops(outcome)
+    print(f"{outcome.scenario} ({outcome.controller}) -> {args.out}")
+    print(_summary(outcome.metrics))
+    return 0 if outcome.completed else EXIT_RUN_STOPPED
 
 
 def cmd_reproduce(args) -> int:
-    from .report import verdict
-    from .reproduce import reproduce
+    from .app.reproduce import reproduce
+    from .viz.report import verdict
 
-    def done(name: str, metrics: dict, wall: float) -> None:
-        print(f"  {name:<24} {metrics['status']:<10} {wall:7.1f} s wall", flush=True)
+    def done(outcome, wall: float) -> None:
+        _print_stops(outcome)
+        print(f"  {outcome.scenario:<24} {outcome.status:<10} {wall:7.1f} s wall", flush=True)
 
     summary = reproduce(Path(args.out), jobs=args.jobs, duration_scale=args.duration_scale, on_done=done)
     print(f"report: {summary.report}")
@@ -186,8 +175,8 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plots import generic_figures
-    from .results import SimulationResult
+    from .io.results import SimulationResult
+    from .viz.generic import generic_figures
 
     path = Path(args.results)
     if not path.is_file():
@@ -195,7 +184,9 @@ def cmd_plot(args) -> int:
     try:
         res = SimulationResult.load(path)
     except (OSError, KeyError) as e:
-        raise BadInput(f"{path}: not a coopmanip results file ({e}); give a results.h5 written by coopmanip run")
+        raise BadInput(
+            f"{path}: not a coopmanip results file ({e}); give a results.h5 written by coopmanip run"
+        ) from None
     out = Path(args.out) if args.out else path.parent / "figures"
     staging = prepare_output(out)
     try:
@@ -222,7 +213,9 @@ def _demo(_: argparse.Namespace) -> int:
     d = ur5.create_data()
     q = ur5.home()
     print(f"coopmanip {__version__} on Pinocchio {pin.__version__}")
-    print(f"UR5: {ur5.nq} joints, efforts {ur5.effort_limit} N m, X_WE(home) p = {A.ee_placement(ur5, d, q).translation}")
+    print(
+        f"UR5: {ur5.nq} joints, efforts {ur5.effort_limit} N m, X_WE(home) p = {A.ee_placement(ur5, d, q).translation}"
+    )
     L = four_ur5_box()
     offsets = [g.p_EO_O for g in L.grasps]
     dist = LoadDistribution.create([1, 1, 1, 1], [0.6, 0.4, 0.75, 0.25], offsets)
@@ -237,51 +230,68 @@ def _demo(_: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="coopmanip", description="Decentralized cooperative manipulation (Verginis et al.)")
+    p = argparse.ArgumentParser(
+        prog="coopmanip", description="Decentralized cooperative manipulation (Verginis et al.)"
+    )
     p.add_argument("--version", action="version", version=f"coopmanip {__version__}")
-    p.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress details; tracebacks of internal errors")
+    # -v is accepted after the verb too (SUPPRESS: the verb's parser must not reset the main one's value).
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="list the built-in scenarios").set_defaults(func=cmd_list)
-    s = sub.add_parser("show", help="print a scenario (built-in name or TOML path)")
+    sub.add_parser("list", parents=[common], help="list the built-in scenarios").set_defaults(func=cmd_list)
+    s = sub.add_parser("show", parents=[common], help="print a scenario (built-in name or TOML path)")
     s.add_argument("scenario")
     s.add_argument("--json", action="store_true", help="the validated scenario with every default filled in")
     s.set_defaults(func=cmd_show)
-    s = sub.add_parser("check", help="feasibility check before running (exit 2 with the reasons)")
+    s = sub.add_parser("check", parents=[common], help="feasibility check before running (exit 2 with the reasons)")
     s.add_argument("scenario")
     s.set_defaults(func=cmd_check)
-    s = sub.add_parser("run", help="run a scenario: DIR/results.h5, DIR/metrics.json, DIR/figures/")
+    s = sub.add_parser("run", parents=[common], help="run a scenario: DIR/results.h5, DIR/metrics.json, DIR/figures/")
     s.add_argument("scenario")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--duration", type=float, help="override the simulated duration (s)")
     s.add_argument("--no-figures", action="store_true")
     s.set_defaults(func=cmd_run)
-    s = sub.add_parser("reproduce", help="run every built-in scenario, draw the paper's figures, write report.html")
+    s = sub.add_parser(
+        "reproduce", parents=[common], help="run every built-in scenario, draw the paper's figures, write report.html"
+    )
     s.add_argument("--out", required=True)
     s.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     s.add_argument("--duration-scale", type=float, default=1.0, help=argparse.SUPPRESS)
     s.set_defaults(func=cmd_reproduce)
-    s = sub.add_parser("plot", help="figures of a results.h5")
+    s = sub.add_parser("plot", parents=[common], help="figures of a results.h5")
     s.add_argument("results")
     s.add_argument("--out", help="folder (default: figures/ beside the file)")
     s.set_defaults(func=cmd_plot)
-    sub.add_parser("demo", help="print the UR5 model and a load distribution").set_defaults(func=_demo)
+    sub.add_parser("demo", parents=[common], help="print the UR5 model and a load distribution").set_defaults(
+        func=_demo
+    )
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # The CLI prints every event itself; library log records show only with --verbose.
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.CRITICAL, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.CRITICAL, format="%(levelname)s %(name)s: %(message)s"
+    )
     try:
         return args.func(args)
-    except BadInput as e:
-        return _err(str(e))
-    except ValueError as e:
-        # coopmanip's own input errors (ScenarioError, UnknownRobotError, CentroidConditionError,
-        # ChainInfeasibleError, ...) are ValueErrors with one-line messages.
+    except InputError as e:
         return _err(str(e).splitlines()[0])
     except KeyboardInterrupt:
-        return _err("interrupted; nothing was written")
+        print("coopmanip: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        if args.verbose:
+            traceback.print_exc()
+        print(
+            f"coopmanip: internal error: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
+            "(a bug; please report it with the output of -v)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -16,10 +16,13 @@ MuJoCo as ``[w, x, y, z]`` (like ours) and orders some 6-vectors
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pinocchio as pin
 
 __all__ = [
+    "rotation_angle_between",
     "skew",
     "cross",
     "quat_product",
@@ -52,9 +55,7 @@ __all__ = [
 
 def skew(a: np.ndarray) -> np.ndarray:
     """``S(a)`` with ``S(a) b = a x b``."""
-    return np.array(
-        [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]], dtype=float
-    )
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]], dtype=float)
 
 
 # --- quaternion algebra in the paper's scalar-first convention -------------
@@ -75,6 +76,16 @@ def quat_product(z1: np.ndarray, z2: np.ndarray) -> np.ndarray:
 def quat_conjugate(z: np.ndarray) -> np.ndarray:
     """``zeta^+ = [phi, -eps]``, the orientation of A with respect to B."""
     return np.concatenate(([z[0]], -np.asarray(z[1:])))
+
+
+def rotation_angle_between(z_a: np.ndarray, z_b: np.ndarray) -> np.ndarray:
+    """Angle (rad, in [0, pi]) of the rotation from each ``z_a[k]`` to ``z_b[k]``;
+    both (T, 4) scalar-first unit quaternions. Sign-invariant: ``2 acos |(z_b z_a^+)_w|``."""
+    out = np.empty(len(z_a))
+    for k, (a, b) in enumerate(zip(z_a, z_b)):
+        e = quat_product(b, quat_conjugate(a))
+        out[k] = 2.0 * np.arccos(min(1.0, abs(float(e[0]))))
+    return out
 
 
 def quat_E(z: np.ndarray) -> np.ndarray:
@@ -158,7 +169,7 @@ def pos_quat_from_se3(X: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
 # --- roll-pitch-yaw ----------------------------------------------------------
 
 
-def matrix_from_rpy(eta: np.ndarray) -> np.ndarray:
+def matrix_from_rpy(eta: np.ndarray | Sequence[float]) -> np.ndarray:
     """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``eta = [phi, theta, psi]`` (rad)."""
     phi, theta, psi = eta
     return pin.rpy.rpyToMatrix(float(phi), float(theta), float(psi))
@@ -216,9 +227,7 @@ def representation_jacobian(eta: np.ndarray) -> np.ndarray:
     """``J_O(eta) = diag(I3, T(eta)^-1)``: ``x_dot = J_O v`` (singular at theta = +-pi/2)."""
     T = euler_rate_matrix(eta)
     if abs(np.cos(eta[1])) < 1e-12:
-        raise ValueError(
-            f"J_O is undefined at pitch theta = {eta[1]:.6f} rad (representation singularity at +-pi/2)"
-        )
+        raise ValueError(f"J_O is undefined at pitch theta = {eta[1]:.6f} rad (representation singularity at +-pi/2)")
     J = np.eye(6)
     J[3:, 3:] = np.linalg.inv(T)
     return J

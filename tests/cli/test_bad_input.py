@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from coopmanip.app.scenario import scenario_text
 from coopmanip.cli import main
 
 
@@ -22,18 +23,32 @@ CASES = {
     "nan mass": (lambda t: t.replace("mass = 0.062", "mass = nan"), "object.mass"),
     "negative mass": (lambda t: t.replace("mass = 0.062", "mass = -1.0"), "object.mass"),
     "unknown robot": (lambda t: t.replace('robot = "planar_widowx"', 'robot = "widowz"', 1), "arms[0].robot"),
-    "unreachable grasp": (lambda t: t.replace("base = { position = [0.603, 0.0, 0.0]", "base = { position = [3.0, 0.0, 0.0]"),
-                          "cannot reach"),
+    "unreachable grasp": (
+        lambda t: t.replace("base = { position = [0.603, 0.0, 0.0]", "base = { position = [3.0, 0.0, 0.0]"),
+        "cannot reach",
+    ),
     "centroid": (lambda t: t.replace("m_star = [1.0, 1.0]", "m_star = [1.0, 3.0]"), "centroid"),
-    "funnel": (lambda t: t.replace('[controller]\nkind = "gravity_compensation"',
-                                   '[controller]\nkind = "ppc"\ng_s = 0.05\ng_v = 10.0\n'
-                                   'funnels_s = { value = 0.03, decay = 0.2, rho_inf = 0.02 }\n'
-                                   'funnels_v = { value = 5.0, decay = 0.2, rho_inf = 5.0 }')
-               + "\n[initial]\nposition = [0.3, 0.0, 0.15]\n", "funnel"),
-    "singularity": (lambda t: t.replace('kind = "constant"\nposition = [0.3, 0.0, 0.10]\nrpy = [0.0, 0.0, 0.0]',
-                                        'kind = "waypoints"\ntimes = [0.0, 0.04]\n'
-                                        'positions = [[0.3, 0.0, 0.10], [0.3, 0.0, 0.281]]\n'
-                                        'rpy = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]'), "singularity"),
+    "funnel": (
+        lambda t: (
+            t.replace(
+                '[controller]\nkind = "gravity_compensation"',
+                '[controller]\nkind = "ppc"\ng_s = 0.05\ng_v = 10.0\n'
+                "funnels_s = { value = 0.03, decay = 0.2, rho_inf = 0.02 }\n"
+                "funnels_v = { value = 5.0, decay = 0.2, rho_inf = 5.0 }",
+            )
+            + "\n[initial]\nposition = [0.3, 0.0, 0.15]\n"
+        ),
+        "funnel",
+    ),
+    "singularity": (
+        lambda t: t.replace(
+            'kind = "constant"\nposition = [0.3, 0.0, 0.10]\nrpy = [0.0, 0.0, 0.0]',
+            'kind = "waypoints"\ntimes = [0.0, 0.04]\n'
+            "positions = [[0.3, 0.0, 0.10], [0.3, 0.0, 0.281]]\n"
+            "rpy = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]",
+        ),
+        "singularity",
+    ),
 }
 
 
@@ -57,8 +72,8 @@ def test_bad_scenario_is_one_line_and_exit_2(case, base_text, write, tmp_path, c
 
 
 def test_printed_experiment_puts_the_initial_error_on_the_funnel_boundary(base_text, write, capsys):
-    """NOTES.md: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
-    text = open(__import__("coopmanip.scenario", fromlist=["x"]).__file__.replace("scenario.py", "scenarios/paper-exp-ppc.toml")).read()
+    """The reading notes: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
+    text, _ = scenario_text("paper-exp-ppc")
     text = text.replace("position = [0.3, 0.0, 0.10]", "position = [0.3, 0.0, 0.15]")
     code, _, err = run_cli(capsys, "check", str(write(text)))
     assert code == 2
@@ -88,8 +103,12 @@ def test_unknown_scenario_name(capsys):
 
 def test_no_traceback_from_the_real_executable(base_text, write, tmp_path):
     path = write(base_text.replace("mass = 0.062", "mass = -1.0"))
-    p = subprocess.run([sys.executable, "-m", "coopmanip.cli", "run", str(path), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "coopmanip.cli", "run", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and p.stderr.startswith("coopmanip: error: ")
     assert "object.mass" in p.stderr and "positive" in p.stderr

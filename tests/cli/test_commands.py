@@ -8,15 +8,30 @@ import subprocess
 import pytest
 from matplotlib.image import imread
 
+from coopmanip.app.scenario import builtin_scenarios
 from coopmanip.cli import main
-from coopmanip.results import SimulationResult
-from coopmanip.scenario import builtin_scenarios
+from coopmanip.io.results import SimulationResult
 
 BUILTIN = ["paper-exp-adaptive", "paper-exp-ppc", "paper-sim-adaptive", "paper-sim-ppc", "paper-sim-ppc-earlier"]
-METRIC_KEYS = {"scenario", "backend", "controller", "sim_time_s", "wall_time_s", "realtime_factor",
-               "max_position_error_m", "max_orientation_error_rad", "steady_position_error_m",
-               "steady_orientation_error_rad", "funnel_ratio_max", "velocity_funnel_ratio_max", "torque_ratio_max",
-               "torque_peak_Nm", "saturated_fraction", "internal_wrench_rms", "constraint_residual_max"}
+METRIC_KEYS = {
+    "scenario",
+    "backend",
+    "controller",
+    "sim_time_s",
+    "wall_time_s",
+    "realtime_factor",
+    "max_position_error_m",
+    "max_orientation_error_rad",
+    "steady_position_error_m",
+    "steady_orientation_error_rad",
+    "funnel_ratio_max",
+    "velocity_funnel_ratio_max",
+    "torque_ratio_max",
+    "torque_peak_Nm",
+    "saturated_fraction",
+    "internal_wrench_rms",
+    "constraint_residual_max",
+}
 
 
 def test_builtin_names():
@@ -63,10 +78,12 @@ def test_run_writes_results_metrics_and_figures(base_text, write, tmp_path, caps
 
 
 def test_stopped_run_writes_results_and_exits_1(base_text, write, tmp_path, capsys):
-    text = base_text.replace('[controller]\nkind = "gravity_compensation"',
-                             '[controller]\nkind = "ppc"\ng_s = 1e-6\ng_v = 1e-6\n'
-                             'funnels_s = { value = 0.01, decay = 50.0, rho_inf = 1e-4 }\n'
-                             'funnels_v = { value = 1.0, decay = 0.1, rho_inf = 1.0 }')
+    text = base_text.replace(
+        '[controller]\nkind = "gravity_compensation"',
+        '[controller]\nkind = "ppc"\ng_s = 1e-6\ng_v = 1e-6\n'
+        "funnels_s = { value = 0.01, decay = 50.0, rho_inf = 1e-4 }\n"
+        "funnels_v = { value = 1.0, decay = 0.1, rho_inf = 1.0 }",
+    )
     out = tmp_path / "stopped"
     code = main(["run", str(write(text)), "--out", str(out)])
     err = capsys.readouterr().err
@@ -80,15 +97,35 @@ def screenshot(html, tmp_path):
     if chromium is None:
         pytest.fail("chromium is not installed: run `make system-deps`; CI installs it before the tests")
     shot = tmp_path / "report.png"
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-    p = subprocess.run([chromium, *flags, f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}",
-                        "--window-size=1280,3000", html.resolve().as_uri()],
-                       capture_output=True, text=True, timeout=120, env={**os.environ, "HOME": str(tmp_path)})
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+    ]
+    p = subprocess.run(
+        [
+            chromium,
+            *flags,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            f"--screenshot={shot}",
+            "--window-size=1280,3000",
+            html.resolve().as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "HOME": str(tmp_path)},
+    )
     assert p.returncode == 0 and shot.exists(), p.stderr[-2000:]
     return imread(shot)
 
 
+@pytest.mark.slow
 def test_reproduce_pipeline_short(tmp_path, capsys):
     """Every built-in scenario for 0.5 % of its duration: files, claims, report rendered by Chromium."""
     out = tmp_path / "repro"

@@ -17,10 +17,11 @@ from coopmanip.dynamics.coupled import AgentState, coupled_dynamics
 from coopmanip.models.arm import inertial_parameters, load_arm
 from coopmanip.models.grasp import Grasp, LoadDistribution
 from coopmanip.models.object import box
+from coopmanip.models.trajectory import ConstantPose, EulerSinusoid
+from coopmanip.sim.config import SimulationConfig
 from coopmanip.sim.disturbances import PaperAgentDisturbance, PaperObjectDisturbance
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose, EulerSinusoid
+from coopmanip.sim.runner import simulate
 
 DELTA = PaperDelta(0.5, 0.3, 0.7, 0.1)
 DBAR_I, DBAR_O = 0.2, 0.3
@@ -28,15 +29,25 @@ DBAR_I, DBAR_O = 0.2, 0.3
 
 def gentle_trajectory(X_WO):
     eta0 = rpy_from_matrix(X_WO.rotation)
-    return EulerSinusoid(np.r_[X_WO.translation, eta0] + np.r_[0.02, 0, 0.02, 0, 0.05, 0],
-                         np.r_[0.05, 0.0, 0.03, 0.0, 0.1, 0.0], np.full(6, 1.0), np.zeros(6))
+    return EulerSinusoid(
+        np.r_[X_WO.translation, eta0] + np.r_[0.02, 0, 0.02, 0, 0.05, 0],
+        np.r_[0.05, 0.0, 0.03, 0.0, 0.1, 0.0],
+        np.full(6, 1.0),
+        np.zeros(6),
+    )
 
 
 def make_controllers(arms, grasps, obj, traj, gains, dist):
     offs = [g.p_EO_O for g in grasps]
-    return [AdaptiveController(AgentContext(i, a, g, offs, dist, obj, trajectory=traj), gains,
-                               theta_i0=0.7 * inertial_parameters(a), theta_O0=0.5 * obj.parameters())
-            for i, (a, g) in enumerate(zip(arms, grasps))]
+    return [
+        AdaptiveController(
+            AgentContext(i, a, g, offs, dist, obj, trajectory=traj),
+            gains,
+            theta_i0=0.7 * inertial_parameters(a),
+            theta_O0=0.5 * obj.parameters(),
+        )
+        for i, (a, g) in enumerate(zip(arms, grasps))
+    ]
 
 
 @pytest.mark.parametrize("error", ["quaternion", "unwinding_free"])
@@ -89,8 +100,16 @@ def closed_loop(four_ur5):
     dists = [PaperAgentDisturbance(i, np.full(6, DBAR_I), DELTA.omega_i, DELTA.phase_i) for i in range(4)]
     dists.append(PaperObjectDisturbance(np.full(6, DBAR_O), DELTA.omega_O, DELTA.phase_O))
     # No saturation: the Lyapunov argument is for the unconstrained law.
-    r = simulate(plant, ctrls, q0, v0, SimulationConfig(2.0, log_every=10, saturate=False), disturbances=dists,
-                 trajectory=traj, distribution=dist)
+    r = simulate(
+        plant,
+        ctrls,
+        q0,
+        v0,
+        SimulationConfig(2.0, log_every=10, saturate=False),
+        disturbances=dists,
+        trajectory=traj,
+        distribution=dist,
+    )
     return r, arms, grasps, obj
 
 
@@ -103,8 +122,13 @@ def lyapunov(r, arms, grasps, obj, gamma=1.0):
     for k in range(len(r.time)):
         c0 = r.agents[0].controller
         ep, ephi, evf = c0["e_p"][k], c0["e_zeta"][k, 0], c0["e_vf"][k]
-        cd = coupled_dynamics([AgentState(a, d, g, r.agents[i].q[k], r.agents[i].dq[k])
-                               for i, (a, d, g) in enumerate(zip(arms, datas, grasps))], obj)
+        cd = coupled_dynamics(
+            [
+                AgentState(a, d, g, r.agents[i].q[k], r.agents[i].dq[k])
+                for i, (a, d, g) in enumerate(zip(arms, datas, grasps))
+            ],
+            obj,
+        )
         V[k] = 0.5 * ep @ ep + 2 * (1 - ephi) + 0.5 * evf @ cd.M @ evf
         for i in range(len(arms)):
             ci = r.agents[i].controller
@@ -115,6 +139,7 @@ def lyapunov(r, arms, grasps, obj, gamma=1.0):
     return V
 
 
+@pytest.mark.slow
 def test_lyapunov_function_decreases_and_errors_converge(closed_loop):
     r, arms, grasps, obj = closed_loop
     assert r.status == "completed"
@@ -188,6 +213,7 @@ def unwinding_run(error):
     return r, np.rad2deg(turned)
 
 
+@pytest.mark.slow
 def test_unwinding():
     r_main, turn_main = unwinding_run("quaternion")
     r_var, turn_var = unwinding_run("unwinding_free")
@@ -201,13 +227,20 @@ def test_unwinding():
 
 
 def test_redundant_arm_refused(panda):
-    ctx = AgentContext(0, panda, Grasp(pin.SE3.Identity()), [np.zeros(3)],
-                       LoadDistribution.create([1.0], [1.0], [np.zeros(3)]), box((0.1, 0.1, 0.1), 1.0),
-                       trajectory=ConstantPose(np.zeros(3), np.zeros(3)))
+    ctx = AgentContext(
+        0,
+        panda,
+        Grasp(pin.SE3.Identity()),
+        [np.zeros(3)],
+        LoadDistribution.create([1.0], [1.0], [np.zeros(3)]),
+        box((0.1, 0.1, 0.1), 1.0),
+        trajectory=ConstantPose(np.zeros(3), np.zeros(3)),
+    )
     with pytest.raises(ValueError, match="square Jacobians.*PPC"):
         AdaptiveController(ctx, AdaptiveGains())
 
 
+@pytest.mark.slow
 def test_planar_experiment_arms(two_planar):
     """The same code on the planar task (x, z, pitch) of the experiment's two arms."""
     arms, grasps, obj, X_WO = two_planar
@@ -234,12 +267,17 @@ def test_error_stays_continuous_where_the_desired_quaternion_changes_sign():
     X_WO = pin.SE3(pin.utils.rotate("z", np.deg2rad(179)), np.array([0.45, 0.1, 0.3]))
     plant = build_plant([arm], [g], obj)
     q0, v0 = consistent_state(plant, X_WO)
-    traj = EulerSinusoid(np.r_[X_WO.translation, 0, 0, np.deg2rad(179)], np.r_[0, 0, 0, 0, 0, np.deg2rad(3)],
-                         np.full(6, 2.0), np.zeros(6))
+    traj = EulerSinusoid(
+        np.r_[X_WO.translation, 0, 0, np.deg2rad(179)],
+        np.r_[0, 0, 0, 0, 0, np.deg2rad(3)],
+        np.full(6, 2.0),
+        np.zeros(6),
+    )
     assert traj.sample(0.0).quat[0] > 0 and traj.sample(0.785).quat[3] < 0  # the canonical sign did flip
     dist = LoadDistribution.create([1.0], [1.0], [g.p_EO_O])
-    c = AdaptiveController(AgentContext(0, arm, g, [g.p_EO_O], dist, obj, trajectory=traj),
-                           AdaptiveGains(k_p=5, k_zeta=10, K_v=20))
+    c = AdaptiveController(
+        AgentContext(0, arm, g, [g.p_EO_O], dist, obj, trajectory=traj), AdaptiveGains(k_p=5, k_zeta=10, K_v=20)
+    )
     r = simulate(plant, [c], q0, v0, SimulationConfig(1.5, log_every=10), trajectory=traj)
     e_phi = r.agents[0].controller["e_zeta"][:, 0]
     assert e_phi.min() > 0.999

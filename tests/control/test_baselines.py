@@ -3,14 +3,16 @@
 import numpy as np
 import pytest
 
-from coopmanip.control.base import AgentContext, GravityCompensation
-from coopmanip.control.baselines import ComputedTorque, ComputedTorqueGains
+from coopmanip.control.base import AgentContext
 from coopmanip.control.common import AgentDistribution
+from coopmanip.control.computed_torque import ComputedTorque, ComputedTorqueGains
+from coopmanip.control.gravity import GravityCompensation
 from coopmanip.conventions import rpy_from_matrix
 from coopmanip.models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
+from coopmanip.models.trajectory import ConstantPose, EulerSinusoid
+from coopmanip.sim.config import AgentFailure, SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import AgentFailure, SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose, EulerSinusoid
+from coopmanip.sim.runner import simulate
 
 
 def setup(layout, method="erhart_hirche"):
@@ -28,10 +30,16 @@ def setup(layout, method="erhart_hirche"):
 def test_computed_torque_with_exact_model_tracks(request, layout):
     arms, grasps, obj, X_WO, offs, dist, plant, q0, v0, _ = setup(request.getfixturevalue(layout))
     eta0 = rpy_from_matrix(X_WO.rotation)
-    traj = EulerSinusoid(np.r_[X_WO.translation, eta0] + np.r_[0.02, 0, 0.02, 0, 0.05, 0],
-                         np.r_[0.03, 0, 0.02, 0, 0.05, 0], np.full(6, 1.0), np.zeros(6))
-    ctrls = [ComputedTorque(AgentContext(i, a, g, offs, dist, obj, trajectory=traj), ComputedTorqueGains(100, 20))
-             for i, (a, g) in enumerate(zip(arms, grasps))]
+    traj = EulerSinusoid(
+        np.r_[X_WO.translation, eta0] + np.r_[0.02, 0, 0.02, 0, 0.05, 0],
+        np.r_[0.03, 0, 0.02, 0, 0.05, 0],
+        np.full(6, 1.0),
+        np.zeros(6),
+    )
+    ctrls = [
+        ComputedTorque(AgentContext(i, a, g, offs, dist, obj, trajectory=traj), ComputedTorqueGains(100, 20))
+        for i, (a, g) in enumerate(zip(arms, grasps))
+    ]
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(1.5, log_every=10), trajectory=traj, distribution=dist)
     e = r.agents[0].controller["e"]
     # Exact feedback linearization: the error obeys e'' + 20 e' + 100 e = 0 up to
@@ -61,7 +69,9 @@ def test_distribution_choice_changes_internal_wrenches(four_ur5):
     out = {}
     for method in ("erhart_hirche", "moore_penrose", "equal"):
         dist = LoadDistribution.create([1.0] * 4, [0.6, 0.4, 0.75, 0.25], offs, method)
-        ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))]
+        ctrls = [
+            GravityCompensation(AgentContext(i, a, g, offs, dist, obj)) for i, (a, g) in enumerate(zip(arms, grasps))
+        ]
         r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.1), trajectory=hold, distribution=dist_eh)
         assert np.abs(r.object_position - X_WO.translation).max() < 1e-9  # every choice holds the object
         out[method] = internal_metric(r, plant, dist_eh)
@@ -76,8 +86,10 @@ def test_internal_wrench_term_sets_internal_forces_only(four_ur5):
     f_int = np.zeros((4, 6))
     for i, g in enumerate(grasps):
         f_int[i, :3] = 5.0 * g.X_OE.rotation[:, 2]
-    ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj, internal_wrench_O=f_int))
-             for i, (a, g) in enumerate(zip(arms, grasps))]
+    ctrls = [
+        GravityCompensation(AgentContext(i, a, g, offs, dist, obj, internal_wrench_O=f_int))
+        for i, (a, g) in enumerate(zip(arms, grasps))
+    ]
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.1), trajectory=hold, distribution=dist)
     assert np.abs(r.object_position - X_WO.translation).max() < 1e-9  # no net effect on the object
     R = X_WO.rotation
@@ -93,10 +105,19 @@ def test_failure_update_restores_the_load_share(four_ur5):
     arms, grasps, obj, X_WO, offs, dist, plant, q0, v0, hold = setup(four_ur5)
     sag = {}
     for update in (True, False):
-        ctrls = [GravityCompensation(AgentContext(i, a, g, offs, dist, obj, failures=[(0.3, 1)]), update)
-                 for i, (a, g) in enumerate(zip(arms, grasps))]
-        r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.6, log_every=10,
-                     failures=[AgentFailure(1, 0.3, "release")]), trajectory=hold, distribution=dist)
+        ctrls = [
+            GravityCompensation(AgentContext(i, a, g, offs, dist, obj, failures=[(0.3, 1)]), update)
+            for i, (a, g) in enumerate(zip(arms, grasps))
+        ]
+        r = simulate(
+            plant,
+            ctrls,
+            q0,
+            v0,
+            SimulationConfig(0.6, log_every=10, failures=[AgentFailure(1, 0.3, "release")]),
+            trajectory=hold,
+            distribution=dist,
+        )
         sag[update] = np.abs(r.object_position - X_WO.translation).max()
     assert sag[True] < 1e-9
     assert sag[False] > 1e-2
@@ -124,8 +145,14 @@ def test_computed_torque_refuses_redundant(panda):
     from coopmanip.models.grasp import Grasp
     from coopmanip.models.object import box
 
-    ctx = AgentContext(0, panda, Grasp(pin.SE3.Identity()), [np.zeros(3)],
-                       LoadDistribution.create([1.0], [1.0], [np.zeros(3)]), box((0.1, 0.1, 0.1), 1.0),
-                       trajectory=ConstantPose(np.zeros(3), np.zeros(3)))
+    ctx = AgentContext(
+        0,
+        panda,
+        Grasp(pin.SE3.Identity()),
+        [np.zeros(3)],
+        LoadDistribution.create([1.0], [1.0], [np.zeros(3)]),
+        box((0.1, 0.1, 0.1), 1.0),
+        trajectory=ConstantPose(np.zeros(3), np.zeros(3)),
+    )
     with pytest.raises(ValueError, match="square"):
         ComputedTorque(ctx)

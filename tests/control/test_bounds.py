@@ -42,9 +42,10 @@ from coopmanip.models.arm import ee_jacobian
 from coopmanip.models.grasp import LoadDistribution, distribution_blocks
 from coopmanip.models.layouts import paper_four_ur5, two_planar_widowx
 from coopmanip.models.task import PLANAR_XZ_PITCH, SPATIAL
+from coopmanip.models.trajectory import ConstantPose, paper_simulation_trajectory
+from coopmanip.sim.config import SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose, paper_simulation_trajectory
+from coopmanip.sim.runner import simulate
 
 # --- (a) closed-form pieces --------------------------------------------------------------
 
@@ -59,8 +60,9 @@ def random_rotations(n, seed=3):
     return [Rotation.random(random_state=seed + k).as_matrix() for k in range(n)]
 
 
-def direct_bounds(task, g_s, g_v, rho_s0, rho_s_inf, l_s, rho_v0, rho_v_inf, l_v, eps_s0, eps_v0,
-                  theta_bar, dist, offs, dyn, R_eval):
+def direct_bounds(
+    task, g_s, g_v, rho_s0, rho_s_inf, l_s, rho_v0, rho_v_inf, l_v, eps_s0, eps_v0, theta_bar, dist, offs, dyn, R_eval
+):
     """Appendix A written out again from the paper (its exponential forms), with the
     norms computed numerically: ||J_O|| as the largest 2-norm of representation_jacobian
     over |theta| <= theta_bar + theta* (and random roll/yaw), ||J_Mi|| at R_eval (isotropic
@@ -89,34 +91,81 @@ def direct_bounds(task, g_s, g_v, rho_s0, rho_s_inf, l_s, rho_v0, rho_v_inf, l_v
     v_O = v_r + sk * np.max(rho_v0)
     v_i = np.array([(np.linalg.norm(p) + 1) * v_O for p in offs])
     m_bar, m_under = 1 / dyn.m_low, 1 / dyn.m_high  # the paper's bounds of M~^-1
-    B_v = (sk * np.max(l_v * (rho_v0 - rho_v_inf)) + dyn.vr_dot_bar
-           + m_bar * (dyn.g_bar + dyn.d_bar + dyn.c_bar * (v_r + sk * np.max(rho_v0))))
+    B_v = (
+        sk * np.max(l_v * (rho_v0 - rho_v_inf))
+        + dyn.vr_dot_bar
+        + m_bar * (dyn.g_bar + dyn.d_bar + dyn.c_bar * (v_r + sk * np.max(rho_v0)))
+    )
     eps_v = max(eps_v0, np.max(rho_v0) * B_v / (2 * g_v * m_under))
     Ev = np.exp(eps_v)
     xi_v = (Ev - 1) / (Ev + 1)
     r_v = (Ev + 1) ** 2 / (2 * Ev)
     JM = np.array([np.linalg.norm(task.mat(B), 2) for B in distribution_blocks(dist, R_eval, offs)])
     u_i = g_v * JM * r_v * eps_v / np.min(rho_v_inf)
-    return dict(J_O_bar=J_O_bar, eps_s_bar=eps_s, xi_s_bar=xi_s, r_s_bar=r_s, v_r_bar=v_r, v_O_bar=v_O,
-                v_i_bar=v_i, eps_v_bar=eps_v, xi_v_bar=xi_v, r_v_bar=r_v, u_i_bar=u_i, J_M_bar=JM)
+    return dict(
+        J_O_bar=J_O_bar,
+        eps_s_bar=eps_s,
+        xi_s_bar=xi_s,
+        r_s_bar=r_s,
+        v_r_bar=v_r,
+        v_O_bar=v_O,
+        v_i_bar=v_i,
+        eps_v_bar=eps_v,
+        xi_v_bar=xi_v,
+        r_v_bar=r_v,
+        u_i_bar=u_i,
+        J_M_bar=JM,
+    )
 
 
 HAND_CASES = {
     # The second term of each max() wins (eps from B_s / g_s and B_v / g_v).
-    "spatial_from_B": dict(task=SPATIAL, g_s=2.0, g_v=300.0, rho_s0=np.array([0.2, 0.15, 0.1, 0.3, 0.25, 0.3]),
-                           rho_s_inf=np.full(6, 0.02), l_s=np.array([0.5, 0.5, 1.0, 0.3, 0.5, 0.5]),
-                           rho_v0=np.array([1.0, 1.2, 0.9, 1.1, 1.0, 1.05]), rho_v_inf=np.full(6, 0.1),
-                           l_v=np.full(6, 0.5), eps_s0=0.3, eps_v0=0.2, theta_bar=0.6,
-                           dyn=DynamicBounds(0.05, 2.0, 0.5, 3.0, 0.2, 0.3, 1.5)),
+    "spatial_from_B": dict(
+        task=SPATIAL,
+        g_s=2.0,
+        g_v=300.0,
+        rho_s0=np.array([0.2, 0.15, 0.1, 0.3, 0.25, 0.3]),
+        rho_s_inf=np.full(6, 0.02),
+        l_s=np.array([0.5, 0.5, 1.0, 0.3, 0.5, 0.5]),
+        rho_v0=np.array([1.0, 1.2, 0.9, 1.1, 1.0, 1.05]),
+        rho_v_inf=np.full(6, 0.1),
+        l_v=np.full(6, 0.5),
+        eps_s0=0.3,
+        eps_v0=0.2,
+        theta_bar=0.6,
+        dyn=DynamicBounds(0.05, 2.0, 0.5, 3.0, 0.2, 0.3, 1.5),
+    ),
     # The initial transformed errors win.
-    "spatial_from_initial": dict(task=SPATIAL, g_s=50.0, g_v=5000.0, rho_s0=np.full(6, 0.1),
-                                 rho_s_inf=np.full(6, 0.05), l_s=np.full(6, 0.1), rho_v0=np.full(6, 0.5),
-                                 rho_v_inf=np.full(6, 0.4), l_v=np.full(6, 0.1), eps_s0=2.5, eps_v0=3.0,
-                                 theta_bar=0.2, dyn=DynamicBounds(0.5, 1.0, 0.1, 0.5, 0.0, 0.1, 0.2)),
-    "planar": dict(task=PLANAR_XZ_PITCH, g_s=1.0, g_v=80.0, rho_s0=np.array([0.05, 0.05, 0.4]),
-                   rho_s_inf=np.array([0.02, 0.02, 0.2]), l_s=np.full(3, 0.2), rho_v0=np.array([1.0, 1.5, 0.7]),
-                   rho_v_inf=np.array([0.5, 1.0, 0.3]), l_v=np.full(3, 0.2), eps_s0=0.1, eps_v0=0.1,
-                   theta_bar=0.16, dyn=DynamicBounds(0.2, 5.0, 0.2, 10.0, 0.0, 0.05, 1.0)),
+    "spatial_from_initial": dict(
+        task=SPATIAL,
+        g_s=50.0,
+        g_v=5000.0,
+        rho_s0=np.full(6, 0.1),
+        rho_s_inf=np.full(6, 0.05),
+        l_s=np.full(6, 0.1),
+        rho_v0=np.full(6, 0.5),
+        rho_v_inf=np.full(6, 0.4),
+        l_v=np.full(6, 0.1),
+        eps_s0=2.5,
+        eps_v0=3.0,
+        theta_bar=0.2,
+        dyn=DynamicBounds(0.5, 1.0, 0.1, 0.5, 0.0, 0.1, 0.2),
+    ),
+    "planar": dict(
+        task=PLANAR_XZ_PITCH,
+        g_s=1.0,
+        g_v=80.0,
+        rho_s0=np.array([0.05, 0.05, 0.4]),
+        rho_s_inf=np.array([0.02, 0.02, 0.2]),
+        l_s=np.full(3, 0.2),
+        rho_v0=np.array([1.0, 1.5, 0.7]),
+        rho_v_inf=np.array([0.5, 1.0, 0.3]),
+        l_v=np.full(3, 0.2),
+        eps_s0=0.1,
+        eps_v0=0.1,
+        theta_bar=0.16,
+        dyn=DynamicBounds(0.2, 5.0, 0.2, 10.0, 0.0, 0.05, 1.0),
+    ),
 }
 
 
@@ -134,8 +183,23 @@ def test_bounds_match_direct_computation(name):
         L = two_planar_widowx()
         offs = [g.p_EO_O for g in L.grasps]
         dist = LoadDistribution.create([1, 1], [0.75, 0.25], offs)
-    args = (task, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"], c["l_v"],
-            c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+    args = (
+        task,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
     b = ppc_bounds(*args)
     # ||J_Mi|| evaluated at another orientation than ppc_bounds' R = I (planar: a rotation in the plane).
     R_eval = random_rotations(1, seed=11)[0] if task.is_spatial else Rotation.from_rotvec([0, 0.7, 0]).as_matrix()
@@ -161,8 +225,9 @@ def test_J_O_bar_is_the_largest_norm_over_the_pitch_range():
     rng = np.random.default_rng(5)
     th = 1.2
     grid = np.linspace(-th, th, 401)
-    norms = [np.linalg.norm(representation_jacobian(np.array([rng.uniform(-3, 3), t, rng.uniform(-3, 3)])), 2)
-             for t in grid]
+    norms = [
+        np.linalg.norm(representation_jacobian(np.array([rng.uniform(-3, 3), t, rng.uniform(-3, 3)])), 2) for t in grid
+    ]
     s = np.sin(th)
     assert max(norms) == pytest.approx(np.sqrt((s + 1) / (1 - s * s)), rel=1e-12)
     assert np.all(np.diff(norms[200:]) > 0)  # monotone in |theta|
@@ -184,8 +249,23 @@ def test_J_Mi_norm_does_not_depend_on_the_configuration(method):
     for R in random_rotations(20):
         np.testing.assert_allclose([np.linalg.norm(B, 2) for B in distribution_blocks(dist, R, offs)], ref, rtol=1e-12)
     c = HAND_CASES["spatial_from_B"]
-    b = ppc_bounds(SPATIAL, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+    b = ppc_bounds(
+        SPATIAL,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
     np.testing.assert_allclose(b.J_M_bar, ref, rtol=1e-12)
     np.testing.assert_allclose(b.u_i_bar / (c["g_v"] * b.r_v_bar * b.eps_v_bar / 0.1), ref, rtol=1e-12)
 
@@ -204,10 +284,29 @@ def test_u_bound_is_conservative_for_anisotropic_J_star():
         Js.append(A @ A.T + np.eye(3))
     dist = LoadDistribution.create([1] * 4, Js, offs)
     c = HAND_CASES["spatial_from_B"]
-    b = ppc_bounds(SPATIAL, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
-    norms = np.array([[np.linalg.norm(B, 2) for B in distribution_blocks(dist, R, offs)]
-                      for R in [np.eye(3)] + random_rotations(200)])
+    b = ppc_bounds(
+        SPATIAL,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
+    norms = np.array(
+        [
+            [np.linalg.norm(B, 2) for B in distribution_blocks(dist, R, offs)]
+            for R in [np.eye(3)] + random_rotations(200)
+        ]
+    )
     assert np.all(norms.max(axis=0) / norms.min(axis=0) > 1.004)  # the norm does vary: the case is not trivial
     assert np.all(norms[0] < norms.max(axis=0))  # the value at R = I (used before) is not an upper bound
     A = sum(np.dot(p, p) * np.eye(3) - np.outer(p, p) for p in offs)  # m*_i = 1
@@ -227,12 +326,28 @@ def test_anisotropic_J_M_bound_holds_for_a_planar_task():
     Js = [np.diag([0.9, 0.2, 0.5]), np.array([[0.3, 0.1, 0.0], [0.1, 0.4, 0.05], [0.0, 0.05, 0.2]])]
     dist = LoadDistribution.create([1, 1], Js, offs)
     c = HAND_CASES["planar"]
-    b = ppc_bounds(PLANAR_XZ_PITCH, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"],
-                   c["rho_v_inf"], c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+    b = ppc_bounds(
+        PLANAR_XZ_PITCH,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
     assert np.all(np.isfinite(b.J_M_bar))
     Rs = [Rotation.from_rotvec([0, a, 0]).as_matrix() for a in np.linspace(-np.pi, np.pi, 73)] + random_rotations(50)
-    sup = np.max([[np.linalg.norm(PLANAR_XZ_PITCH.mat(B), 2) for B in distribution_blocks(dist, R, offs)]
-                  for R in Rs], axis=0)
+    sup = np.max(
+        [[np.linalg.norm(PLANAR_XZ_PITCH.mat(B), 2) for B in distribution_blocks(dist, R, offs)] for R in Rs], axis=0
+    )
     assert np.all(b.J_M_bar >= sup)
 
 
@@ -242,8 +357,23 @@ def test_r_bar_is_accurate_for_large_eps():
     Also against the paper's exp form, exact in floats at eps = 30."""
     c = HAND_CASES["spatial_from_initial"]
     dist, offs = paper_distribution()
-    b = ppc_bounds(SPATIAL, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], 30.0, c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+    b = ppc_bounds(
+        SPATIAL,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        30.0,
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
     assert b.eps_s_bar == 30.0
     assert b.r_s_bar == pytest.approx(1 + np.cosh(30.0), rel=1e-12)
     E = np.exp(30.0)
@@ -256,19 +386,63 @@ def test_bounds_survive_xi_bar_rounding_to_one():
     With eps_s0 = 800, r_s_bar overflows to +inf and so do v_r_bar .. u_i_bar, without warnings."""
     c = dict(HAND_CASES["spatial_from_B"])
     dist, offs = paper_distribution()
-    b = ppc_bounds(SPATIAL, 0.005, 10.0, c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+    b = ppc_bounds(
+        SPATIAL,
+        0.005,
+        10.0,
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        c["dyn"],
+    )
     assert 40 < b.eps_s_bar < 700 and b.xi_s_bar == 1.0
     assert b.r_s_bar == pytest.approx(1 + np.cosh(b.eps_s_bar), rel=1e-12)
     assert np.isfinite(b.r_s_bar) and np.all(np.isfinite(b.v_i_bar))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        big = ppc_bounds(SPATIAL, 0.005, 10.0, c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                         c["l_v"], 800.0, c["eps_v0"], c["theta_bar"], dist, offs, c["dyn"])
+        big = ppc_bounds(
+            SPATIAL,
+            0.005,
+            10.0,
+            c["rho_s0"],
+            c["rho_s_inf"],
+            c["l_s"],
+            c["rho_v0"],
+            c["rho_v_inf"],
+            c["l_v"],
+            800.0,
+            c["eps_v0"],
+            c["theta_bar"],
+            dist,
+            offs,
+            c["dyn"],
+        )
         # c_bar = 0 (C~ = 0, e.g. the chain at rest): c_bar * v_r_bar is 0, not inf * 0 = nan
-        zero_c = ppc_bounds(SPATIAL, 0.005, 10.0, c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                            c["l_v"], 800.0, c["eps_v0"], c["theta_bar"], dist, offs,
-                            DynamicBounds(0.05, 2.0, 0.0, 3.0, 0.2, 0.3, 1.5))
+        zero_c = ppc_bounds(
+            SPATIAL,
+            0.005,
+            10.0,
+            c["rho_s0"],
+            c["rho_s_inf"],
+            c["l_s"],
+            c["rho_v0"],
+            c["rho_v_inf"],
+            c["l_v"],
+            800.0,
+            c["eps_v0"],
+            c["theta_bar"],
+            dist,
+            offs,
+            DynamicBounds(0.05, 2.0, 0.0, 3.0, 0.2, 0.3, 1.5),
+        )
     assert big.r_s_bar == np.inf and big.v_r_bar == np.inf and big.v_O_bar == np.inf
     assert np.all(big.v_i_bar == np.inf) and big.eps_v_bar == np.inf and big.xi_v_bar == 1.0
     assert big.r_v_bar == np.inf and np.all(big.u_i_bar == np.inf)
@@ -284,18 +458,50 @@ def test_dynamic_bounds_docstring_semantics_are_conservative():
     dist, offs = paper_distribution()
     lam_min, lam_max = 0.4, 45.0  # kg: the four-UR5 chain's M~ along the paper's run (measured 0.40 .. 45.3)
     dyn = DynamicBounds(lam_min, lam_max, 25.0, 360.0, 0.0, 0.21, 16.0)
-    b = ppc_bounds(SPATIAL, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs, dyn)
+    b = ppc_bounds(
+        SPATIAL,
+        c["g_s"],
+        c["g_v"],
+        c["rho_s0"],
+        c["rho_s_inf"],
+        c["l_s"],
+        c["rho_v0"],
+        c["rho_v_inf"],
+        c["l_v"],
+        c["eps_s0"],
+        c["eps_v0"],
+        c["theta_bar"],
+        dist,
+        offs,
+        dyn,
+    )
     sk = np.sqrt(6)
-    B = (sk * np.max(c["l_v"] * (c["rho_v0"] - c["rho_v_inf"])) + dyn.vr_dot_bar
-         + (dyn.g_bar + dyn.d_bar + dyn.c_bar * (b.v_r_bar + sk * np.max(c["rho_v0"]))) / lam_min)
+    B = (
+        sk * np.max(c["l_v"] * (c["rho_v0"] - c["rho_v_inf"]))
+        + dyn.vr_dot_bar
+        + (dyn.g_bar + dyn.d_bar + dyn.c_bar * (b.v_r_bar + sk * np.max(c["rho_v0"]))) / lam_min
+    )
     assert b.eps_v_bar >= np.max(c["rho_v0"]) * lam_max * B / (2 * c["g_v"])
     # the second term of the max wins here, so the two must agree (rtol 1e-12: same formula)
     assert b.eps_v_bar == pytest.approx(np.max(c["rho_v0"]) * lam_max * B / (2 * c["g_v"]), rel=1e-12)
     with pytest.raises(ValueError, match="m_low <= m_high"):
-        ppc_bounds(SPATIAL, c["g_s"], c["g_v"], c["rho_s0"], c["rho_s_inf"], c["l_s"], c["rho_v0"], c["rho_v_inf"],
-                   c["l_v"], c["eps_s0"], c["eps_v0"], c["theta_bar"], dist, offs,
-                   DynamicBounds(lam_max, lam_min, 25.0, 360.0, 0.0, 0.21, 16.0))
+        ppc_bounds(
+            SPATIAL,
+            c["g_s"],
+            c["g_v"],
+            c["rho_s0"],
+            c["rho_s_inf"],
+            c["l_s"],
+            c["rho_v0"],
+            c["rho_v_inf"],
+            c["l_v"],
+            c["eps_s0"],
+            c["eps_v0"],
+            c["theta_bar"],
+            dist,
+            offs,
+            DynamicBounds(lam_max, lam_min, 25.0, 360.0, 0.0, 0.21, 16.0),
+        )
 
 
 def test_torque_bound_report_warns_only_above_the_limit(caplog):
@@ -316,8 +522,10 @@ def run_ppc(L, dist, traj, gains, duration):
     offs = [g.p_EO_O for g in L.grasps]
     plant = build_plant(L.arms, L.grasps, L.obj)
     q0, v0 = consistent_state(plant, L.X_WO)
-    ctrls = [PPCController(AgentContext(i, a, g, offs, dist, L.obj, trajectory=traj), gains)
-             for i, (a, g) in enumerate(zip(L.arms, L.grasps))]
+    ctrls = [
+        PPCController(AgentContext(i, a, g, offs, dist, L.obj, trajectory=traj), gains)
+        for i, (a, g) in enumerate(zip(L.arms, L.grasps))
+    ]
     n = L.arms[0].nv
     cfg = SimulationConfig(duration, torque_limits=[np.full(n, 1e9)] * len(L.arms))
     r = simulate(plant, ctrls, q0, v0, cfg, trajectory=traj, distribution=dist)
@@ -333,8 +541,10 @@ def estimate_dynamic_bounds(L, r, traj, ctrl, stride, margin):
     c = r.agents[0].controller
     A_s = c["rho_s"][0] - ctrl.inf_s
     for k in range(0, len(r.time), stride):
-        agents = [AgentState(a, d, g, r.agents[i].q[k], r.agents[i].dq[k])
-                  for i, (a, d, g) in enumerate(zip(L.arms, datas, L.grasps))]
+        agents = [
+            AgentState(a, d, g, r.agents[i].q[k], r.agents[i].dq[k])
+            for i, (a, d, g) in enumerate(zip(L.arms, datas, L.grasps))
+        ]
         cd = coupled_dynamics(agents, L.obj)
         ev = np.linalg.eigvalsh(cd.M)
         lam_min, lam_max = min(lam_min, ev[0]), max(lam_max, ev[-1])
@@ -343,15 +553,26 @@ def estimate_dynamic_bounds(L, r, traj, ctrl, stride, margin):
         ds = traj.sample(t)
         e_s, eta = pose_error(task, r.object_position[k], matrix_from_quat(r.object_quat_wxyz[k]), ds.p, ds.eta)
         rho_dot = -ctrl.l_s * A_s * np.exp(-ctrl.l_s * t)
-        vrd = reference_velocity_dot(task, e_s, c["rho_s"][k], rho_dot, eta, r.object_twist[k],
-                                     task.vec(np.concatenate((ds.v[:3], ds.eta_dot))), ctrl.g.g_s)
+        vrd = reference_velocity_dot(
+            task,
+            e_s,
+            c["rho_s"][k],
+            rho_dot,
+            eta,
+            r.object_twist[k],
+            task.vec(np.concatenate((ds.v[:3], ds.eta_dot))),
+            ctrl.g.g_s,
+        )
         vrd_bar = max(vrd_bar, np.linalg.norm(vrd))
-    xd_bar = max(np.linalg.norm(task.vec(np.concatenate((traj.sample(t).v[:3], traj.sample(t).eta_dot))))
-                 for t in np.linspace(0.0, 60.0, 1201))
+    xd_bar = max(
+        np.linalg.norm(task.vec(np.concatenate((traj.sample(t).v[:3], traj.sample(t).eta_dot))))
+        for t in np.linspace(0.0, 60.0, 1201)
+    )
     raw = dict(lam_min=lam_min, lam_max=lam_max, c_bar=c_bar, g_bar=g_bar, vr_dot_bar=vrd_bar, xd_dot_bar=xd_bar)
     # m_low, m_high: eigenvalue bounds of M~ itself (DynamicBounds' documented meaning).
-    dyn = DynamicBounds(lam_min / margin, margin * lam_max, margin * c_bar, margin * g_bar, 0.0,
-                        margin * xd_bar, margin * vrd_bar)
+    dyn = DynamicBounds(
+        lam_min / margin, margin * lam_max, margin * c_bar, margin * g_bar, 0.0, margin * xd_bar, margin * vrd_bar
+    )
     return dyn, raw
 
 
@@ -366,9 +587,13 @@ def measured(L, r):
         d = arm.create_data()
         v_i.append(max(np.linalg.norm(task.vec(ee_jacobian(arm, d, q) @ dq)) for q, dq in zip(a.q, a.dq)))
     return dict(
-        eps_s=np.linalg.norm(eps_s, axis=1).max(), xi_s=np.abs(c["e_s"] / c["rho_s"]).max(),
-        v_r=np.linalg.norm(c["v_r"], axis=1).max(), v_O=np.linalg.norm(task.vec(r.object_twist.T).T, axis=1).max(),
-        v_i=np.array(v_i), eps_v=np.linalg.norm(eps_v, axis=1).max(), xi_v=np.abs(c["e_v"] / c["rho_v"]).max(),
+        eps_s=np.linalg.norm(eps_s, axis=1).max(),
+        xi_s=np.abs(c["e_s"] / c["rho_s"]).max(),
+        v_r=np.linalg.norm(c["v_r"], axis=1).max(),
+        v_O=np.linalg.norm(task.vec(r.object_twist.T).T, axis=1).max(),
+        v_i=np.array(v_i),
+        eps_v=np.linalg.norm(eps_v, axis=1).max(),
+        xi_v=np.abs(c["e_v"] / c["rho_v"]).max(),
         u=np.array([np.linalg.norm(a.controller["u"], axis=1).max() for a in r.agents]),
     )
 
@@ -377,8 +602,23 @@ def bounds_for_run(L, dist, r, ctrl, dyn, theta_bar):
     c = r.agents[0].controller
     eps0 = np.linalg.norm(transformed_error(c["e_s"][0], c["rho_s"][0])[1])
     epsv0 = np.linalg.norm(transformed_error(c["e_v"][0], c["rho_v"][0])[1])
-    return ppc_bounds(L.arms[0].task, ctrl.g.g_s, ctrl.g.g_v, c["rho_s"][0], ctrl.inf_s, ctrl.l_s, c["rho_v"][0],
-                      ctrl.inf_v, ctrl.l_v, eps0, epsv0, theta_bar, dist, [g.p_EO_O for g in L.grasps], dyn)
+    return ppc_bounds(
+        L.arms[0].task,
+        ctrl.g.g_s,
+        ctrl.g.g_v,
+        c["rho_s"][0],
+        ctrl.inf_s,
+        ctrl.l_s,
+        c["rho_v"][0],
+        ctrl.inf_v,
+        ctrl.l_v,
+        eps0,
+        epsv0,
+        theta_bar,
+        dist,
+        [g.p_EO_O for g in L.grasps],
+        dyn,
+    )
 
 
 def assert_below(m, b):
@@ -424,8 +664,10 @@ def test_planar_run_stays_below_the_appendix_a_bounds(planar_run, margin):
         # catches a bound that blows up for no reason (e.g. the J_Mi norms or r_v wrong by orders).
         assert np.all(b.u_i_bar / m["u"] < 1e4)
     # The bounds predict torques far above the WidowX limits (3 and 1.25 N m): reported, not refused.
-    J_max = [max(np.linalg.norm(L.arms[i].task.rows_of(ee_jacobian(L.arms[i], L.arms[i].create_data(), q)), 2)
-                 for q in a.q) for i, a in enumerate(r.agents)]
+    J_max = [
+        max(np.linalg.norm(L.arms[i].task.rows_of(ee_jacobian(L.arms[i], L.arms[i].create_data(), q)), 2) for q in a.q)
+        for i, a in enumerate(r.agents)
+    ]
     lines = torque_bound_report(b.u_i_bar, J_max, [arm.effort_limit for arm in L.arms])
     assert len(lines) == 2 and "exceeds its smallest joint limit 1.25 N m" in lines[0]
 

@@ -1,5 +1,5 @@
 """The prescribed-performance controller (paper Section "Prescribed Performance
-Control", NOTES.md errata 6-8) on the paper's four-UR5 scenario and a redundant
+Control", errata 6-8, docs/conventions.md) on the paper's four-UR5 scenario and a redundant
 two-Panda chain: funnels kept, decentralized agreement, exact derivatives,
 refusals and reported funnel violations, the torque claim of the comparison.
 
@@ -33,9 +33,10 @@ from coopmanip.models.grasp import Grasp, LoadDistribution
 from coopmanip.models.layouts import paper_four_ur5
 from coopmanip.models.object import box
 from coopmanip.models.task import PLANAR_XZ_PITCH, SPATIAL
+from coopmanip.models.trajectory import EulerSinusoid, paper_simulation_trajectory
+from coopmanip.sim.config import SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
-from coopmanip.sim.runner import SimulationConfig, simulate
-from coopmanip.trajectory import EulerSinusoid, paper_simulation_trajectory
+from coopmanip.sim.runner import simulate
 
 UNLIMITED = 1e9  # N m: no saturation, so tau_cmd is what the law asks for
 
@@ -69,6 +70,7 @@ def paper_run(paper):
     return run_paper(paper, paper_ppc_gains(SPATIAL), traj, 2.0), traj
 
 
+@pytest.mark.slow
 def test_paper_scenario_keeps_every_error_inside_its_funnel(paper_run):
     r, traj = paper_run
     assert r.status == "completed", r.events
@@ -214,7 +216,7 @@ def test_reference_velocity_dot_matches_finite_differences(name, task, traj, t0,
 
 
 def test_r_derivative_is_erratum_8():
-    """r = 2/(1 - xi^2) = d eps/d xi; d/dt r = 4 xi xidot/(1 - xi^2)^2 (NOTES erratum 8),
+    """r = 2/(1 - xi^2) = d eps/d xi; d/dt r = 4 xi xidot/(1 - xi^2)^2 (erratum 8),
     not the printed 2 xi/(1 - xi)^2. FD step 1e-6, tolerance 1e-7 relative."""
     xi = np.linspace(-0.95, 0.95, 39)
     rho = np.ones_like(xi)
@@ -362,8 +364,10 @@ def test_ppc_on_redundant_pandas_keeps_funnels_and_null_space_does_no_task_work(
     # A gentle motion: 2 cm and 0.05 rad amplitudes at 1 rad/s about the initial pose.
     traj = EulerSinusoid(np.r_[X_WO.translation, eta0], np.array([0.02] * 3 + [0.05] * 3), np.ones(6), np.zeros(6))
     gains = paper_ppc_gains(SPATIAL)
-    ctrls = [PPCController(AgentContext(i, a, g, offs, dist, obj, trajectory=traj), gains)
-             for i, (a, g) in enumerate(zip(arms, grasps))]
+    ctrls = [
+        PPCController(AgentContext(i, a, g, offs, dist, obj, trajectory=traj), gains)
+        for i, (a, g) in enumerate(zip(arms, grasps))
+    ]
     cfg = SimulationConfig(0.8, torque_limits=[np.full(7, UNLIMITED)] * 2)
     r = simulate(plant, ctrls, q0, v0, cfg, trajectory=traj, distribution=dist)
     assert r.status == "completed", r.events
@@ -388,8 +392,9 @@ def test_ppc_on_redundant_pandas_keeps_funnels_and_null_space_does_no_task_work(
             scale = np.abs(tau).max()
             np.testing.assert_allclose(Jp.T @ tau, u, atol=1e-9 * scale)
             tau_N = tau - J.T @ u
-            np.testing.assert_allclose(tau_N, redundancy_torque(arm, d, q, dq, gains.k_posture, gains.k_damping),
-                                       atol=1e-9 * scale)
+            np.testing.assert_allclose(
+                tau_N, redundancy_torque(arm, d, q, dq, gains.k_posture, gains.k_damping), atol=1e-9 * scale
+            )
             assert np.abs(Jp.T @ tau_N).max() <= 1e-9 * scale
             null_seen = max(null_seen, np.abs(tau_N).max())
     # Measured 0.056 N m, i.e. 1e6 times the tolerances above: the null-space term is

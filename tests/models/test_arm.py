@@ -178,8 +178,11 @@ def test_base_placement_moves_the_arm(rng):
     X_WB = pin.SE3(pin.utils.rotate("z", 1.1), np.array([1.0, 2.0, 0.5]))
     a0, a1 = A.load_arm("ur5"), A.load_arm("ur5", X_WB)
     q, _ = rand_state(a0, rng)
-    assert np.allclose((X_WB * A.ee_placement(a0, a0.create_data(), q)).homogeneous,
-                       A.ee_placement(a1, a1.create_data(), q).homogeneous, atol=1e-14)
+    assert np.allclose(
+        (X_WB * A.ee_placement(a0, a0.create_data(), q)).homogeneous,
+        A.ee_placement(a1, a1.create_data(), q).homogeneous,
+        atol=1e-14,
+    )
 
 
 def test_unknown_robot_and_frame():
@@ -199,7 +202,9 @@ def test_any_urdf_path_with_its_end_effector_frame(tmp_path):
     a_path = A.load_arm(str(urdf), ee_frame="tool0")
     a_name = A.load_arm("ur5")
     q = a_name.home()
-    assert np.allclose(A.ee_placement(a_path, a_path.create_data(), q).homogeneous,
-                       A.ee_placement(a_name, a_name.create_data(), q).homogeneous)
+    assert np.allclose(
+        A.ee_placement(a_path, a_path.create_data(), q).homogeneous,
+        A.ee_placement(a_name, a_name.create_data(), q).homogeneous,
+    )
     with pytest.raises(UnknownRobotError, match="existing .urdf"):
         A.load_arm(str(tmp_path / "missing.urdf"), ee_frame="tool0")

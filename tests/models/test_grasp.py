@@ -1,4 +1,4 @@
-"""Grasp kinematics and load distributions (NOTES.md errata 1, 2 and item 9)."""
+"""Grasp kinematics and load distributions (errata 1, 2 and 9, docs/conventions.md)."""
 
 import numpy as np
 import pinocchio as pin

@@ -1,6 +1,7 @@
 """Shared test set-up: a closed chain at its layout pose held by gravity compensation."""
 
-from coopmanip.control.base import AgentContext, GravityCompensation
+from coopmanip.control.base import AgentContext
+from coopmanip.control.gravity import GravityCompensation
 from coopmanip.models.grasp import LoadDistribution
 from coopmanip.sim.plant import build_plant, consistent_state
 

@@ -29,15 +29,18 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from chains import held_chain
 
+from coopmanip.app.build import build_run
+from coopmanip.app.scenario import ScenarioError, parse_scenario, scenario_text
 from coopmanip.cli import main
 from coopmanip.conventions import matrix_from_quat, rpy_from_matrix
+from coopmanip.io.results import SimulationResult
 from coopmanip.models.arm import ee_placement
 from coopmanip.models.grasp import grasp_jacobian
 from coopmanip.models.object import object_gravity
-from coopmanip.results import SimulationResult
-from coopmanip.runsetup import build_run
-from coopmanip.scenario import ScenarioError, parse_scenario, scenario_text
+from coopmanip.models.trajectory import ConstantPose
+from coopmanip.sim.config import AgentFailure, SimulationConfig
 from coopmanip.sim.disturbances import FunctionDisturbance
 from coopmanip.sim.mujoco_scene import (
     WELD_SOLIMP,
@@ -47,10 +50,7 @@ from coopmanip.sim.mujoco_scene import (
     weld_solref,
 )
 from coopmanip.sim.plant import ArmTruth, build_plant, consistent_state, forward_dynamics
-from coopmanip.sim.runner import AgentFailure, SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose
-
-from chains import held_chain
+from coopmanip.sim.runner import simulate
 
 DT = 1e-3
 T_HOLD = 0.3  # s
@@ -166,8 +166,9 @@ def holds(two_planar):
     for backend in ("pinocchio", "mujoco"):
         plant, q0, v0, ctrls, dist, X_WO = setup(two_planar)
         traj = ConstantPose(X_WO.translation, rpy_from_matrix(X_WO.rotation))
-        out[backend] = simulate(plant, ctrls, q0, v0, SimulationConfig(T_HOLD, backend=backend), trajectory=traj,
-                                distribution=dist)
+        out[backend] = simulate(
+            plant, ctrls, q0, v0, SimulationConfig(T_HOLD, backend=backend), trajectory=traj, distribution=dist
+        )
     plant, q0, v0, ctrls, dist, X_WO = setup(two_planar)
     return plant, q0, v0, ctrls, X_WO, out
 
@@ -234,10 +235,12 @@ def test_constant_disturbances_on_both_backends(two_planar):
     res = {}
     for backend in ("pinocchio", "mujoco"):
         plant, q0, v0, ctrls, dist, X_WO = setup(two_planar)
-        dist_ = FunctionDisturbance(joint=lambda t, q, v: np.concatenate((joint, np.zeros(6))),
-                                    obj=lambda t, q, v: wrench)
-        res[backend] = simulate(plant, ctrls, q0, v0, SimulationConfig(0.1, backend=backend), [dist_],
-                                distribution=dist)
+        dist_ = FunctionDisturbance(
+            joint=lambda t, q, v: np.concatenate((joint, np.zeros(6))), obj=lambda t, q, v: wrench
+        )
+        res[backend] = simulate(
+            plant, ctrls, q0, v0, SimulationConfig(0.1, backend=backend), [dist_], distribution=dist
+        )
     rp, rm = res["pinocchio"], res["mujoco"]
     motion = np.abs(rp.object_position[-1] - rp.object_position[0]).max()
     assert motion > 1e-4
@@ -266,6 +269,7 @@ def exp_runs(tmp_path_factory):
     return tmp, codes
 
 
+@pytest.mark.slow
 def test_builtin_scenario_on_both_backends(exp_runs, capsys):
     """Same status, same result files, ``backend`` recorded in metrics.json and results.h5.
 
@@ -323,10 +327,12 @@ def test_release_removes_the_weld_on_mujoco(two_planar):
 
     def gap(i):
         arm, d = plant.arms[i], plant.arms[i].create_data()
-        return np.array([
-            np.linalg.norm((ee_placement(arm, d, q) * plant.grasps[i].X_EO).translation - p)
-            for q, p in zip(r.agents[i].q, r.object_position)
-        ])
+        return np.array(
+            [
+                np.linalg.norm((ee_placement(arm, d, q) * plant.grasps[i].X_EO).translation - p)
+                for q, p in zip(r.agents[i].q, r.object_position)
+            ]
+        )
 
     g0, g1 = gap(0), gap(1)
     assert g1[~after].max() < 1e-5 and g0.max() < 1e-5

@@ -14,6 +14,7 @@ import pytest
 from coopmanip.dynamics.coupled import AgentState, coupled_dynamics
 from coopmanip.models import arm as A
 from coopmanip.models.grasp import grasp_jacobian, grasp_jacobian_dot
+from coopmanip.sim.config import SimulationConfig
 from coopmanip.sim.disturbances import PaperAgentDisturbance, PaperObjectDisturbance
 from coopmanip.sim.plant import (
     ArmTruth,
@@ -25,7 +26,7 @@ from coopmanip.sim.plant import (
     object_pose,
     object_twist,
 )
-from coopmanip.sim.runner import SimulationConfig, simulate
+from coopmanip.sim.runner import simulate
 
 
 @pytest.fixture(scope="module")
@@ -114,13 +115,16 @@ def test_friction_dissipates(four_ur5, rng):
     q, v = consistent_state(plant, X_WO, rng.normal(size=6))
     a = forward_dynamics(plant, data, q, v, np.zeros(plant.model.nv)).a
     h = 1e-6
-    Edot = (mechanical_energy(plant, data, pin.integrate(plant.model, q, h * v), v + h * a)
-            - mechanical_energy(plant, data, pin.integrate(plant.model, q, -h * v), v - h * a)) / (2 * h)
+    Edot = (
+        mechanical_energy(plant, data, pin.integrate(plant.model, q, h * v), v + h * a)
+        - mechanical_energy(plant, data, pin.integrate(plant.model, q, -h * v), v - h * a)
+    ) / (2 * h)
     vv = v[: plant.object_v.start]
     expected = -0.5 * vv @ vv - 0.2 * vv @ np.tanh(vv / 1e-3)
     assert expected < 0 and abs(Edot - expected) < 1e-6 * abs(expected)
 
 
+@pytest.mark.slow
 def test_passive_chain_keeps_its_grasps_for_10_s(ur5_plant):
     plant, X_WO = ur5_plant
     q0, v0 = consistent_state(plant, X_WO)
@@ -130,14 +134,21 @@ def test_passive_chain_keeps_its_grasps_for_10_s(ur5_plant):
     assert np.ptp(r.object_position[:, 2]) > 0.1
     data = plant.create_data()
     for i in range(0, len(r.time), 50):
-        q = np.concatenate([a.q[i] for a in r.agents] + [pin.SE3ToXYZQUAT(pin.XYZQUATToSE3(
-            np.concatenate((r.object_position[i], r.object_quat_wxyz[i][[1, 2, 3, 0]]))))])
+        q = np.concatenate(
+            [a.q[i] for a in r.agents]
+            + [
+                pin.SE3ToXYZQUAT(
+                    pin.XYZQUATToSE3(np.concatenate((r.object_position[i], r.object_quat_wxyz[i][[1, 2, 3, 0]])))
+                )
+            ]
+        )
         pos, rot = constraint_residual(plant, data, q)
         assert pos < 1e-6 and rot < 1e-6
     assert r.constraint_residual.max() < 1e-6
     assert not r.events_of("constraint_drift")
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_without_gravity(four_ur5, rng):
     arms, grasps, obj, X_WO = four_ur5
     plant = build_plant(arms, grasps, obj, gravity_W=np.zeros(3))
@@ -146,7 +157,9 @@ def test_energy_is_conserved_without_gravity(four_ur5, rng):
     E0 = mechanical_energy(plant, data, q0, v0)
     r = simulate(plant, zero_torque_controllers(plant), q0, v0, SimulationConfig(10.0, log_every=100))
     i = len(r.time) - 1
-    q = np.concatenate([a.q[i] for a in r.agents] + [np.concatenate((r.object_position[i], r.object_quat_wxyz[i][[1, 2, 3, 0]]))])
+    q = np.concatenate(
+        [a.q[i] for a in r.agents] + [np.concatenate((r.object_position[i], r.object_quat_wxyz[i][[1, 2, 3, 0]]))]
+    )
     v = np.concatenate([a.dq[i] for a in r.agents] + [np.zeros(6)])
     R = object_pose(plant, q).rotation
     v[plant.object_v] = np.concatenate((R.T @ r.object_twist[i][:3], R.T @ r.object_twist[i][3:]))
@@ -171,6 +184,7 @@ def test_disturbance_signs_enter_the_left_hand_side(ur5_plant, rng):
     vO = object_twist(plant, q, v)
     X = object_pose(plant, q)
     from coopmanip.conventions import rpy_from_matrix
+
     xn = np.linalg.norm(np.concatenate((X.translation, rpy_from_matrix(X.rotation))))
     assert np.allclose(w, -(xn * np.sin(0.5 * t + 0.1) + vO) * np.array([1, 1, 1, 2, 2, 2]))
 

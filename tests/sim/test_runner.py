@@ -2,17 +2,16 @@
 
 import numpy as np
 import pytest
+from chains import held_chain
 
 from coopmanip.control.base import ControllerStop
 from coopmanip.conventions import rpy_from_matrix
 from coopmanip.models.grasp import grasp_jacobian
 from coopmanip.models.object import object_gravity
+from coopmanip.models.trajectory import ConstantPose
+from coopmanip.sim.config import AgentFailure, SensorModel, SimulationConfig
 from coopmanip.sim.disturbances import FunctionDisturbance
-from coopmanip.sim.runner import AgentFailure, SensorModel, SimulationConfig, simulate
-from coopmanip.trajectory import ConstantPose
-
-from chains import held_chain
-
+from coopmanip.sim.runner import simulate
 
 setup = held_chain
 
@@ -68,7 +67,9 @@ def test_sensor_noise_quantization_and_delay(two_planar):
     plant, q0, v0, ctrls, dist, _ = setup(two_planar)
     res = 2 * np.pi / 4096
     recs = [Recorder(c) for c in ctrls]
-    r = simulate(plant, recs, q0, v0, SimulationConfig(0.01, sensor=SensorModel(encoder_resolution=res, delay_samples=1)))
+    r = simulate(
+        plant, recs, q0, v0, SimulationConfig(0.01, sensor=SensorModel(encoder_resolution=res, delay_samples=1))
+    )
     t, q, _ = recs[0].calls[3]
     assert np.allclose(q / res, np.round(q / res))
     assert np.allclose(q, np.round(r.agents[0].q[2] / res) * res)  # one sample late

@@ -1,5 +1,6 @@
-"""Per-agent controllers. Each gets its own model and offline data, and at run time only (t, q_i, qdot_i)."""
+"""Per-agent control laws, each built from one agent's model and offline data, called with its own (t, q_i, qdot_i)."""
 
-from .base import AgentContext, AgentController, ControllerStop, ControlOutput, GravityCompensation
+from .base import AgentContext, AgentController, ControllerStop, ControlOutput
+from .gravity import GravityCompensation
 
 __all__ = ["AgentContext", "AgentController", "ControllerStop", "ControlOutput", "GravityCompensation"]

@@ -1,5 +1,7 @@
 """The paper's adaptive controller with quaternion feedback (Section "Adaptive Control
-with Quaternion Feedback"), per agent, with NOTES.md errata 4 and 5 applied.
+with Quaternion Feedback"), per agent, with the reading notes' errata 4 (the
+missing ``+`` in the bracket, the agent regressor at ``(v_f, vdot_f)``) and 5
+(Slotine-Li regressors) applied; see docs/conventions.md.
 
 Agent i, from its own ``(t, q_i, qdot_i)`` (6-D object quantities, then the
 task projection ``P``):
@@ -20,22 +22,23 @@ copies of ``theta_O^`` and ``d_O^``:
     d_i^'     = -beta_i delta_i^T J_Oi e_vf, d_O^'     = -beta_O delta_O^T e_vf
 
 The law needs square task Jacobians (``n_i`` = task dimension); redundant arms
-are refused (use PPC or the baselines for them; docs/controllers.md).
+are refused (use PPC or computed torque for them; docs/controllers.md).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Literal, Sequence
+from typing import Literal
 
 import numpy as np
 
-from ..models.arm import inertial_parameters, task_jacobian, task_regressor
+from ..errors import InputError
+from ..models.arm import inertial_parameters, task_regressor
 from ..models.disturbance import object_pose_norm, paper_delta_agent, paper_delta_object
 from ..models.object import object_regressor
 from .base import AgentContext, ControlOutput
-from .baselines import internal_wrench_term
-from .common import AgentDistribution, QuaternionTrack, estimate_object, quaternion_error, quaternion_error_rate
+from .common import AgentObserver, QuaternionTrack, quaternion_error, quaternion_error_rate
 
 __all__ = ["AdaptiveGains", "PaperDelta", "AdaptiveController", "reference_velocity"]
 
@@ -108,31 +111,43 @@ def reference_velocity(
 class AdaptiveController:
     """Agent controller implementing the adaptive quaternion law. See the module docstring."""
 
-    def __init__(self, ctx: AgentContext, gains: AdaptiveGains, theta_i0: np.ndarray | None = None,
-                 theta_O0: np.ndarray | None = None, update_on_failure: bool = True):
+    def __init__(
+        self,
+        ctx: AgentContext,
+        gains: AdaptiveGains,
+        theta_i0: np.ndarray | None = None,
+        theta_O0: np.ndarray | None = None,
+        update_on_failure: bool = True,
+    ):
         arm = ctx.arm
         if arm.is_redundant:
-            raise ValueError(
+            raise InputError(
                 f"agent {ctx.index} ({arm.name}, {arm.nv} joints for a {arm.task.dim}-D task): the adaptive law "
                 "assumes square Jacobians J_i; use the PPC or computed-torque controller for redundant arms"
             )
         if ctx.trajectory is None:
-            raise ValueError(f"agent {ctx.index}: the adaptive controller needs a desired trajectory")
+            raise InputError(f"agent {ctx.index}: the adaptive controller needs a desired trajectory")
         self.ctx, self.g = ctx, gains
         self.task = arm.task
-        self.data = arm.create_data()
+        self.observe = AgentObserver(ctx, update_on_failure)
+        self.data = self.observe.data
         self.kp = np.broadcast_to(np.asarray(gains.k_p, dtype=float), (3,)).copy()
         self.kz = np.broadcast_to(np.asarray(gains.k_zeta, dtype=float), (3,)).copy()
         self.Kv = np.diag(np.broadcast_to(np.asarray(gains.K_v, dtype=float), (self.task.dim,)))
-        self.theta_i = np.array(inertial_parameters(arm) if theta_i0 is None else theta_i0, dtype=float)
-        self.theta_O = np.array(ctx.obj.parameters() if theta_O0 is None else theta_O0, dtype=float)
+        self.theta_i0 = np.array(inertial_parameters(arm) if theta_i0 is None else theta_i0, dtype=float)
+        self.theta_O0 = np.array(ctx.obj.parameters() if theta_O0 is None else theta_O0, dtype=float)
+        self.initialize(0.0, np.zeros(arm.nq), np.zeros(arm.nv))
+
+    def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Reset the estimates to their initial values and restart the quaternion tracks."""
         k = self.task.dim
-        self.d_i = np.zeros(k) if gains.delta is not None else np.zeros(0)
-        self.d_O = np.zeros(k) if gains.delta is not None else np.zeros(0)
-        if gains.delta is not None and not isinstance(gains.delta, PaperDelta):
+        self.theta_i = self.theta_i0.copy()
+        self.theta_O = self.theta_O0.copy()
+        self.d_i: np.ndarray | None = np.zeros(k) if self.g.delta is not None else np.zeros(0)
+        self.d_O: np.ndarray | None = np.zeros(k) if self.g.delta is not None else np.zeros(0)
+        if self.g.delta is not None and not isinstance(self.g.delta, PaperDelta):
             # user-given delta functions: sizes learnt at the first call
             self.d_i = self.d_O = None
-        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
         self.zO, self.zd = QuaternionTrack(), QuaternionTrack()
         # (t_k, derivatives at t_k): integrated over [t_k, t_k+1] at the next call.
         self._pending: tuple[float, tuple[np.ndarray, ...]] | None = None
@@ -157,6 +172,7 @@ class AdaptiveController:
         if self._pending is None:
             return
         t0, (dth_i, dth_O, dd_i, dd_O) = self._pending
+        assert self.d_i is not None and self.d_O is not None  # set by the call that set _pending
         h = t - t0
         self.theta_i += h * dth_i
         self.theta_O += h * dth_O
@@ -170,31 +186,33 @@ class AdaptiveController:
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
         c, arm, d, P = self.ctx, self.ctx.arm, self.data, self.task
         self._integrate(t)
-        est = estimate_object(arm, d, c.grasp, q, dq)
-        ds = c.trajectory.sample(t)
+        o = self.observe(t, q, dq)
+        est, ds = o.est, o.desired
+        assert ds is not None  # the constructor refused a context without a trajectory
         R = est.X_WO.rotation
         z_d = self.zd.update(ds.R)
         if self.zO.z is None and self.g.quaternion_sign == "nearest":
             z_O = self.zO.update(R, reference=z_d)
         else:
             z_O = self.zO.update(R)
-        e6, v_f, vd_f, e_z = reference_velocity(est.X_WO.translation, est.v_O, z_O, z_d, ds, self.kp, self.kz,
-                                                self.g.error)
+        e6, v_f, vd_f, e_z = reference_velocity(
+            est.X_WO.translation, est.v_O, z_O, z_d, ds, self.kp, self.kz, self.g.error
+        )
         e_vf = P.vec(est.v_O - v_f)
         v_ri = P.vec(est.J_O @ v_f)
         a_ri = P.vec(est.J_O @ vd_f + est.J_O_dot @ v_f)
         Y_i = task_regressor(arm, d, q, dq, v_ri, a_ri)
         Y_O = P.rows_of(object_regressor(R, est.v_O, v_f, vd_f, c.gravity_W))
         delta_i, delta_O = self._deltas(t, q, dq, est)
-        if self.d_i is None:
+        if self.d_i is None or self.d_O is None:  # both None together: sizes learnt now
             self.d_i, self.d_O = np.zeros(delta_i.shape[1]), np.zeros(delta_O.shape[1])
-        J_M = P.mat(self.dist.block(t, R))
+        J_M = P.mat(o.J_M)
         J_Oi = P.mat(est.J_O)
         bracket = -P.vec(e6) + Y_O @ self.theta_O + delta_O @ self.d_O - self.Kv @ e_vf
         u = Y_i @ self.theta_i + delta_i @ self.d_i + J_M @ bracket
-        if c.internal_wrench_O is not None:
-            u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
-        tau = task_jacobian(arm, d, q).T @ u
+        if o.internal is not None:
+            u = u + P.vec(o.internal)
+        tau = P.rows_of(est.J).T @ u
         internals = {
             "e_p": est.X_WO.translation - ds.p,
             "e_zeta": e_z,
@@ -206,10 +224,13 @@ class AdaptiveController:
             "d_O_hat": self.d_O.copy(),
         }
         w = J_Oi @ e_vf
-        self._pending = (t, (
-            -self.g.gamma_i * (Y_i.T @ w),
-            -self.g.gamma_O * (Y_O.T @ e_vf),
-            -self.g.beta_i * (delta_i.T @ w),
-            -self.g.beta_O * (delta_O.T @ e_vf),
-        ))
+        self._pending = (
+            t,
+            (
+                -self.g.gamma_i * (Y_i.T @ w),
+                -self.g.gamma_O * (Y_O.T @ e_vf),
+                -self.g.beta_i * (delta_i.T @ w),
+                -self.g.beta_O * (delta_O.T @ e_vf),
+            ),
+        )
         return ControlOutput(tau, internals)

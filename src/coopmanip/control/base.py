@@ -3,35 +3,50 @@
 Decentralization is structural: a controller is constructed from one
 :class:`AgentContext` (its own nominal arm model and grasp, plus data that can
 be sent to every agent before the run: load-distribution coefficients, every
-agent's grasp offset ``p_EO_O``, the nominal object, the desired trajectory,
-gains) and is then called with its own ``(t, q_i, qdot_i)`` only. The
-simulation loop never hands it anything else.
+agent's grasp offset ``p_EO_O``, the nominal object, the desired trajectory)
+and its gains, is started once with :meth:`AgentController.initialize` and is
+then called with its own ``(t, q_i, qdot_i)`` only. The simulation loop never
+hands it anything else.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
-from ..models.arm import ArmModel, ee_placement, gravity_torque, task_jacobian
-from ..models.grasp import Grasp, LoadDistribution, object_pose_from_ee
-from ..models.object import GRAVITY_W, RigidObject, object_gravity
+from ..models.arm import ArmModel
+from ..models.grasp import Grasp, LoadDistribution
+from ..models.object import GRAVITY_W, RigidObject
+from ..models.trajectory import Trajectory
 
-__all__ = ["ControlOutput", "AgentController", "ControllerStop", "AgentContext", "GravityCompensation"]
+__all__ = ["ControlOutput", "AgentController", "ControllerStop", "AgentContext", "FunctionController", "as_controller"]
 
 
 @dataclass(frozen=True)
 class ControlOutput:
-    """Commanded joint torques (N m, before saturation) and optional internals to log."""
+    """Commanded joint torques ``tau`` (N m, before saturation) and internals to log
+    (name -> array, e.g. errors and estimates; recorded under ``controller/`` in results)."""
 
     tau: np.ndarray
     internals: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
 class AgentController(Protocol):
-    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput | np.ndarray: ...
+    """One agent's control law.
+
+    ``initialize(t0, q0, dq0)`` starts it from its first sensor reading (sets
+    funnels, resets estimates) and may raise :class:`ControllerStop` when it
+    cannot start (e.g. an initial error outside its funnel);
+    ``__call__(t, q, dq)`` returns the command at ``t`` (s) from the agent's
+    own joint positions (rad) and velocities (rad/s).
+    """
+
+    def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None: ...
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput: ...
 
 
 class ControllerStop(RuntimeError):
@@ -54,6 +69,7 @@ class AgentContext:
     Erhart-Hirche distribution); ``failures`` lists (time, agent) events that
     were announced offline; ``internal_wrench_O`` (N x 6, optional) are desired
     internal wrenches at the grasp points in object axes (Remark "Internal forces").
+    ``gravity_W``: the gravity vector the agent assumes (m/s^2, world axes).
     """
 
     index: int
@@ -63,38 +79,29 @@ class AgentContext:
     distribution: LoadDistribution
     obj: RigidObject
     gravity_W: np.ndarray = field(default_factory=lambda: GRAVITY_W.copy())
-    trajectory: Any = None
-    gains: Mapping[str, Any] = field(default_factory=dict)
+    trajectory: Trajectory | None = None
     failures: Sequence[tuple[float, int]] = ()
     internal_wrench_O: np.ndarray | None = None
 
 
-class GravityCompensation:
-    """Holds the arm and its share of the object's weight: ``tau = g_i(q) + J_i^T P J_Mi g_O``.
+class FunctionController:
+    """A controller from a plain function ``f(t, q, dq) -> tau or ControlOutput`` (no state to start).
 
-    Uses nominal models only, evaluated at the object orientation this agent
-    computes from its own kinematics. A baseline and a test fixture: with
-    exact models it holds the chain still.
+    For tests, scripted torques and users' own laws; :func:`as_controller`
+    wraps any callable that lacks ``initialize``.
     """
 
-    def __init__(self, ctx: AgentContext, update_on_failure: bool = True):
-        from .common import AgentDistribution  # common imports this module
+    def __init__(self, f: Callable[[float, np.ndarray, np.ndarray], ControlOutput | np.ndarray]):
+        self.f = f
 
-        self.ctx = ctx
-        self.data = ctx.arm.create_data()
-        self.theta_O = ctx.obj.parameters()
-        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
+    def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Nothing to start."""
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
-        c, arm, d = self.ctx, self.ctx.arm, self.data
-        X_WO = object_pose_from_ee(ee_placement(arm, d, q), c.grasp)
-        R = X_WO.rotation
-        J_M = self.dist.block(t, R)
-        u = arm.task.vec(J_M @ object_gravity(self.theta_O, R, c.gravity_W))
-        if c.internal_wrench_O is not None:
-            from .baselines import internal_wrench_term
+        out = self.f(t, q, dq)
+        return out if isinstance(out, ControlOutput) else ControlOutput(np.asarray(out, dtype=float))
 
-            u = u + arm.task.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O,
-                                                      c.internal_wrench_O))
-        tau = gravity_torque(arm, d, q) + task_jacobian(arm, d, q).T @ u
-        return ControlOutput(tau, {"u": u})
+
+def as_controller(c: AgentController | Callable) -> AgentController:
+    """``c`` itself when it has ``initialize``, else ``c`` wrapped in :class:`FunctionController`."""
+    return c if hasattr(c, "initialize") else FunctionController(c)

@@ -48,8 +48,8 @@ not tight: they are usually far above what a run shows.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -139,8 +139,9 @@ def _J_M_norm_bar(task: TaskSpace, distribution: LoadDistribution, p_EO_O: Seque
     P = [np.asarray(p, dtype=float) for p in p_EO_O]
     A = sum(mj * (p @ p * np.eye(3) - np.outer(p, p)) for mj, p in zip(m, P))
     lam = float(np.linalg.eigvalsh(Js.sum(axis=0))[0] + np.linalg.eigvalsh(A)[0])
-    return np.array([mi / m.sum() + (mi * np.linalg.norm(p) + np.linalg.norm(J, 2)) / lam
-                     for mi, J, p in zip(m, Js, P)])
+    return np.array(
+        [mi / m.sum() + (mi * np.linalg.norm(p) + np.linalg.norm(J, 2)) / lam for mi, J, p in zip(m, Js, P)]
+    )
 
 
 def ppc_bounds(
@@ -187,8 +188,11 @@ def ppc_bounds(
     v_r = g_s * Jinv_bar * r_s * eps_s / float(np.min(rho_s_inf))
     v_O = v_r + ev_bar
     v_i = np.array([(np.linalg.norm(p) + 1) * v_O for p in p_EO_O])
-    B_v = (sk * float(np.max(l_v * (rho_v0 - rho_v_inf))) + dyn.vr_dot_bar
-           + (dyn.g_bar + dyn.d_bar + _times(dyn.c_bar, v_r + ev_bar)) / dyn.m_low)
+    B_v = (
+        sk * float(np.max(l_v * (rho_v0 - rho_v_inf)))
+        + dyn.vr_dot_bar
+        + (dyn.g_bar + dyn.d_bar + _times(dyn.c_bar, v_r + ev_bar)) / dyn.m_low
+    )
     eps_v = max(eps_v0_norm, float(np.max(rho_v0)) * dyn.m_high * B_v / (2 * g_v))
     xi_v = float(np.tanh(eps_v / 2))
     r_v = _r_bar(eps_v)
@@ -208,8 +212,10 @@ def torque_bound_report(u_i_bar: np.ndarray, J_norm_max: Sequence[float], limits
         tau_bar = float(Jn * u)
         lim_min = float(np.min(lim))
         if not tau_bar <= lim_min:
-            msg = (f"agent {i}: Appendix A torque bound {tau_bar:.4g} N m exceeds its smallest joint limit "
-                   f"{lim_min:.4g} N m (the bound is sufficient, not tight)")
+            msg = (
+                f"agent {i}: Appendix A torque bound {tau_bar:.4g} N m exceeds its smallest joint limit "
+                f"{lim_min:.4g} N m (the bound is sufficient, not tight)"
+            )
             log.warning(msg)
             lines.append(msg)
     return lines

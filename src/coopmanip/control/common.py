@@ -1,11 +1,14 @@
-"""Pieces every agent controller shares: its own object estimate, quaternion
-bookkeeping, the (failure-aware) load distribution and the redundancy term."""
+"""Pieces every agent controller shares: what one agent observes of the object
+from its own joints (:class:`AgentObserver`), quaternion bookkeeping, the
+(failure-aware) load distribution, the internal-wrench term and the
+redundancy term."""
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -16,8 +19,8 @@ from ..models.grasp import (
     CentroidConditionError,
     Grasp,
     LoadDistribution,
-    check_centroid_condition,
     centroid_weights,
+    check_centroid_condition,
     distribution_blocks,
     grasp_jacobian,
     grasp_jacobian_dot,
@@ -25,7 +28,14 @@ from ..models.grasp import (
     object_twist_from_ee,
 )
 
+if TYPE_CHECKING:
+    from ..models.trajectory import DesiredState
+    from .base import AgentContext
+
 __all__ = [
+    "Observation",
+    "AgentObserver",
+    "internal_wrench_term",
     "ObjectEstimate",
     "estimate_object",
     "QuaternionTrack",
@@ -159,7 +169,8 @@ class AgentDistribution:
             iso = all(np.allclose(J, J[0, 0] * np.eye(3)) for J in dist.J_star)
             self._cache[key] = (
                 distribution_blocks(dist, np.eye(3), [self.p[j] for j in alive])[alive.index(self.index)]
-                if iso else None
+                if iso
+                else None
             )
         return self._cache[key]
 
@@ -190,8 +201,72 @@ class AgentDistribution:
         return out
 
 
+def internal_wrench_term(
+    index: int,
+    blocks: Sequence[np.ndarray],
+    R_WO: np.ndarray,
+    p_EO_O: Sequence[np.ndarray],
+    f_int_O: np.ndarray,
+) -> np.ndarray:
+    """Agent ``index``'s share of ``(I_6N - G_M^+ G^T) f_int,d`` (6-D, world axes).
+
+    The paper's Remark "Internal forces" (erratum 9 of the reading notes:
+    the projector is ``I - G_M^+ G^T``). ``f_int_O`` (N x 6): desired wrench
+    of each agent on the object at its grasp point, in object axes (so a
+    squeeze turns with the object). ``blocks``: every agent's ``J_Mj`` at ``R_WO``.
+    """
+    f_W = [np.concatenate((R_WO @ f[:3], R_WO @ f[3:])) for f in np.asarray(f_int_O, dtype=float)]
+    net = sum(grasp_jacobian(R_WO @ p).T @ f for p, f in zip(p_EO_O, f_W))
+    return f_W[index] - blocks[index] @ net
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What agent i knows at ``t`` from its own ``(q_i, qdot_i)`` and its offline data.
+
+    ``est``: its object estimate; ``desired``: the desired state at ``t``
+    (``None`` without a trajectory); ``J_M``: its load-distribution block
+    (6x6, world axes, failure-aware); ``internal``: its share of the desired
+    internal wrench (6-D, world axes) or ``None`` when none is asked for.
+    """
+
+    est: ObjectEstimate
+    desired: DesiredState | None
+    J_M: np.ndarray
+    internal: np.ndarray | None
+
+
+class AgentObserver:
+    """The observation every controller starts from, computed once per call.
+
+    Built from the agent's :class:`~coopmanip.control.base.AgentContext`; owns
+    the agent's scratch :class:`~coopmanip.models.arm.ArmData` (``data``) and
+    its :class:`AgentDistribution` (``dist``).
+    """
+
+    def __init__(self, ctx: AgentContext, update_on_failure: bool = True):
+        self.ctx = ctx
+        self.data = ctx.arm.create_data()
+        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
+
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> Observation:
+        c = self.ctx
+        est = estimate_object(c.arm, self.data, c.grasp, q, dq)
+        R = est.X_WO.rotation
+        ds = c.trajectory.sample(t) if c.trajectory is not None else None
+        internal = None
+        if c.internal_wrench_O is not None:
+            internal = internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O)
+        return Observation(est, ds, self.dist.block(t, R), internal)
+
+
 def redundancy_torque(
-    arm: ArmModel, data: ArmData, q: np.ndarray, dq: np.ndarray, k_posture: float, k_damping: float,
+    arm: ArmModel,
+    data: ArmData,
+    q: np.ndarray,
+    dq: np.ndarray,
+    k_posture: float,
+    k_damping: float,
     q_posture: np.ndarray | None = None,
 ) -> np.ndarray:
     """Null-space torque ``N^T tau_0``, ``tau_0 = -k_posture (q - q_posture) - k_damping qdot``.

@@ -1,5 +1,6 @@
 """The paper's prescribed-performance controller (Section "Prescribed Performance
-Control"), per agent, with NOTES.md errata 6 to 8 applied.
+Control"), per agent, with the reading notes' errata 6 (wrapped angle errors),
+7 (``J_O`` at ``eta_O``) and 8 (``d r / dt``) applied; see docs/conventions.md.
 
 Pose error ``e_s = x_O - x_d`` (angles wrapped to (-pi, pi], erratum 6) in
 the task coordinates, funnels ``rho_k(t) = A_k exp(-l_k t) + rho_inf_k``:
@@ -9,7 +10,8 @@ the task coordinates, funnels ``rho_k(t) = A_k exp(-l_k t) + rho_inf_k``:
     e_v = v_O - v_r,  xi_v = e_v / rho_v,  eps_v, r_v likewise
     u_i = -g_v J_Mi rho_v^-1 r_v eps_v,   tau_i = J_i^T u_i (+ null-space term)
 
-The controller refuses to start when an initial error is not strictly inside
+:meth:`PPCController.initialize` sets the funnels from the first reading and
+refuses to start when an initial error is not strictly inside
 its funnel or, for spatial tasks, when ``max |theta_d| + rho_theta(0) >=
 pi/2`` (Step I-a); it stops the run (``FunnelViolation``) with time,
 coordinate and ratio ``|e| / rho`` if a funnel is left. It never clips.
@@ -17,16 +19,17 @@ coordinate and ratio ``|e| / rho`` if a funnel is left. It never clips.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 
 from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, rpy_from_matrix, wrap_angle
+from ..errors import InputError
 from ..models.task import TaskSpace
 from .base import AgentContext, ControllerStop, ControlOutput
-from .baselines import internal_wrench_term
-from .common import AgentDistribution, estimate_object, redundancy_torque
+from .common import AgentObserver, redundancy_torque
 
 __all__ = [
     "Funnel",
@@ -60,6 +63,12 @@ class Funnel:
     decay: float
     rho_inf: float
     start: Literal["given", "abs", "norm"] = "given"
+
+    def __post_init__(self) -> None:
+        if not (self.decay > 0 and self.rho_inf > 0 and self.value >= 0):
+            raise InputError(f"funnel {self}: decay and rho_inf must be positive and value non-negative")
+        if self.start not in ("given", "abs", "norm"):
+            raise InputError(f"funnel start {self.start!r}: use given, abs or norm")
 
     def amplitude(self, e0_k: float, e0_norm: float) -> float:
         base = {"given": 0.0, "abs": abs(e0_k), "norm": e0_norm}[self.start]
@@ -148,23 +157,36 @@ class PPCController:
         self.task = ctx.arm.task
         k = self.task.dim
         if len(gains.funnels_s) != k or len(gains.funnels_v) != k:
-            raise ValueError(f"PPC: need {k} pose and {k} velocity funnels, one per task coordinate")
-        for f in list(gains.funnels_s) + list(gains.funnels_v):
-            if not (f.decay > 0 and f.rho_inf > 0 and f.value >= 0):
-                raise ValueError(f"PPC funnel {f}: decay and rho_inf must be positive, value non-negative")
+            raise InputError(f"PPC: need {k} pose and {k} velocity funnels, one per task coordinate")
         if ctx.trajectory is None:
-            raise ValueError(f"agent {ctx.index}: the PPC controller needs a desired trajectory")
-        self.data = ctx.arm.create_data()
-        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
-        self.A_s = self.A_v = None
+            raise InputError(f"agent {ctx.index}: the PPC controller needs a desired trajectory")
+        self.observe = AgentObserver(ctx, update_on_failure)
+        self.data = self.observe.data
+        self.A_s: np.ndarray | None = None
+        self.A_v: np.ndarray | None = None
         self.l_s = np.array([f.decay for f in gains.funnels_s])
         self.l_v = np.array([f.decay for f in gains.funnels_v])
         self.inf_s = np.array([f.rho_inf for f in gains.funnels_s])
         self.inf_v = np.array([f.rho_inf for f in gains.funnels_v])
 
     def rho(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Pose and velocity funnels at ``t`` (available after the first call)."""
+        """Pose and velocity funnels at ``t`` (after :meth:`initialize`)."""
+        if self.A_s is None or self.A_v is None:
+            raise RuntimeError("PPCController: call initialize(t0, q0, dq0) before using the funnels")
         return self.A_s * np.exp(-self.l_s * t) + self.inf_s, self.A_v * np.exp(-self.l_v * t) + self.inf_v
+
+    def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Set the funnels from the first reading ``(q0, dq0)`` at ``t0`` (s).
+
+        Raises :class:`FunnelViolation` when an initial error is not strictly
+        inside its funnel or the pitch condition fails (the law cannot start).
+        """
+        o = self.observe(t0, q0, dq0)
+        assert o.desired is not None  # the constructor refused a context without a trajectory
+        P, g = self.task, self.g
+        e_s, eta_O = pose_error(P, o.est.X_WO.translation, o.est.X_WO.rotation, o.desired.p, o.desired.eta)
+        v_O = P.vec(o.est.v_O)
+        self._start(t0, e_s, lambda rho_s0: v_O - reference_velocity(P, e_s, rho_s0, eta_O, g.g_s))
 
     def _start(self, t0: float, e_s: np.ndarray, e_v_of) -> None:
         g, names = self.g, self.task.coordinate_names
@@ -179,17 +201,26 @@ class PPCController:
                 raise FunnelViolation(
                     f"agent {self.ctx.index}: initial pose error e_s[{names[k]}] = {e:.6g} is not strictly inside "
                     f"its funnel rho = {r:.6g} (ratio {abs(e) / r:.4f}); enlarge rho_s(0) for {names[k]} "
-                    "or start closer to the desired pose", t0, f"e_s[{names[k]}]", abs(e) / r)
+                    "or start closer to the desired pose",
+                    t0,
+                    f"e_s[{names[k]}]",
+                    abs(e) / r,
+                )
         if self.task.is_spatial:
+            traj = self.ctx.trajectory
+            assert traj is not None  # the constructor refused a context without a trajectory
             ts = np.linspace(0.0, g.pitch_horizon, int(g.pitch_horizon * 20) + 1)
-            theta_bar = max(abs(self.ctx.trajectory.sample(t).eta[1]) for t in ts)
+            theta_bar = max(abs(traj.sample(t).eta[1]) for t in ts)
             k_th = self.task.coordinate_names.index("pitch")
             if theta_bar + rho_s0[k_th] >= np.pi / 2:
                 raise FunnelViolation(
                     f"agent {self.ctx.index}: PPC is ill-posed: max |theta_d| = {theta_bar:.4f} rad plus "
                     f"rho_theta(0) = {rho_s0[k_th]:.4f} rad reaches pi/2 (J_O singular); keep the desired "
                     "pitch below pi/2 - rho_theta(0) or use the adaptive quaternion controller",
-                    t0, "theta_d", theta_bar + rho_s0[k_th])
+                    t0,
+                    "theta_d",
+                    theta_bar + rho_s0[k_th],
+                )
         e_v = e_v_of(rho_s0)
         n_v = float(np.linalg.norm(e_v))
         self.A_v = np.array([f.amplitude(e, n_v) for f, e in zip(g.funnels_v, e_v)])
@@ -199,35 +230,47 @@ class PPCController:
                 raise FunnelViolation(
                     f"agent {self.ctx.index}: initial velocity error e_v[{names[k]}] = {e:.6g} is not strictly "
                     f"inside its funnel rho = {r:.6g} (ratio {abs(e) / r:.4f}); enlarge rho_v(0) for {names[k]}",
-                    t0, f"e_v[{names[k]}]", abs(e) / r)
+                    t0,
+                    f"e_v[{names[k]}]",
+                    abs(e) / r,
+                )
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
         c, arm, d, P, g = self.ctx, self.ctx.arm, self.data, self.task, self.g
-        est = estimate_object(arm, d, c.grasp, q, dq)
-        ds = c.trajectory.sample(t)
+        rho_s, rho_v = self.rho(t)
+        o = self.observe(t, q, dq)
+        est, ds = o.est, o.desired
+        assert ds is not None  # the constructor refused a context without a trajectory
         R = est.X_WO.rotation
         e_s, eta_O = pose_error(P, est.X_WO.translation, R, ds.p, ds.eta)
         v_O = P.vec(est.v_O)
-        if self.A_s is None:
-            self._start(t, e_s, lambda rho_s0: v_O - reference_velocity(P, e_s, rho_s0, eta_O, g.g_s))
-        rho_s, rho_v = self.rho(t)
         names = P.coordinate_names
         ratio_s = np.abs(e_s) / rho_s
         if np.any(ratio_s >= 1.0):
             k = int(np.argmax(ratio_s))
-            raise FunnelViolation(f"agent {c.index}: pose error e_s[{names[k]}] left its funnel at t = {t:.4f} s "
-                                  f"(|e|/rho = {ratio_s[k]:.4f})", t, f"e_s[{names[k]}]", float(ratio_s[k]))
+            raise FunnelViolation(
+                f"agent {c.index}: pose error e_s[{names[k]}] left its funnel at t = {t:.4f} s "
+                f"(|e|/rho = {ratio_s[k]:.4f})",
+                t,
+                f"e_s[{names[k]}]",
+                float(ratio_s[k]),
+            )
         v_r = reference_velocity(P, e_s, rho_s, eta_O, g.g_s)
         e_v = v_O - v_r
         ratio_v = np.abs(e_v) / rho_v
         if np.any(ratio_v >= 1.0):
             k = int(np.argmax(ratio_v))
-            raise FunnelViolation(f"agent {c.index}: velocity error e_v[{names[k]}] left its funnel at t = {t:.4f} s "
-                                  f"(|e|/rho = {ratio_v[k]:.4f})", t, f"e_v[{names[k]}]", float(ratio_v[k]))
+            raise FunnelViolation(
+                f"agent {c.index}: velocity error e_v[{names[k]}] left its funnel at t = {t:.4f} s "
+                f"(|e|/rho = {ratio_v[k]:.4f})",
+                t,
+                f"e_v[{names[k]}]",
+                float(ratio_v[k]),
+            )
         _, eps_v, r_v = transformed_error(e_v, rho_v)
-        J_M = P.mat(self.dist.block(t, R))
+        J_M = P.mat(o.J_M)
         u = -g.g_v * J_M @ (r_v * eps_v / rho_v)
-        if c.internal_wrench_O is not None:
-            u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
+        if o.internal is not None:
+            u = u + P.vec(o.internal)
         tau = P.rows_of(est.J).T @ u + redundancy_torque(arm, d, q, dq, g.k_posture, g.k_damping)
         return ControlOutput(tau, {"e_s": e_s, "rho_s": rho_s, "e_v": e_v, "rho_v": rho_v, "v_r": v_r, "u": u})

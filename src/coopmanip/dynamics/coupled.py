@@ -10,8 +10,8 @@ This is a whole-system model for analysis and tests; controllers never see it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin

@@ -1,6 +1,6 @@
 """Models: arms (Pinocchio), task spaces, the object and the grasps."""
 
-from .arm import ArmModel, ArmData, load_arm
+from .arm import ArmData, ArmModel, load_arm
 from .object import RigidObject, box
 from .task import PLANAR_XZ_PITCH, SPATIAL, TaskSpace
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InputError
 from .robots import RobotDescription, describe_robot
 from .task import TaskSpace
 
@@ -111,7 +112,7 @@ class ArmModel:
             return np.array(self.description.home, dtype=float)
         return pin.neutral(self.model)
 
-    def create_data(self) -> "ArmData":
+    def create_data(self) -> ArmData:
         return ArmData(self.model.createData())
 
 
@@ -149,7 +150,7 @@ def load_arm(
     X_WB = pin.SE3.Identity() if X_WB is None else X_WB
     _place_base(model, X_WB)
     if not model.existFrame(desc.ee_frame):
-        raise ValueError(
+        raise InputError(
             f"ee_frame {desc.ee_frame!r} is not a frame of {robot!r}; frames: "
             + ", ".join(f.name for f in model.frames if f.name != "universe")
         )
@@ -216,7 +217,7 @@ def joint_regressor(
 ) -> np.ndarray:
     """Slotine-Li regressor ``Y`` with ``Y theta = M a_r + C(q, v) v_r + g``.
 
-    Polarization of Pinocchio's RNEA regressor (NOTES.md item 5): the
+    Polarization of Pinocchio's RNEA regressor (erratum 5, docs/conventions.md): the
     Christoffel term is the symmetric bilinear form of ``v -> C(q, v) v``, so
     ``C(q, v) v_r = 1/4 [c(v + v_r) - c(v - v_r)]``; gravity cancels in the
     difference. Armature columns are ``diag(a_r)``, which Pinocchio's
@@ -279,6 +280,7 @@ def _square_inverse(arm: ArmModel, J: np.ndarray) -> np.ndarray:
             f"{arm.name}: task Jacobian condition number {cond:.3g} exceeds {arm.max_condition:.3g} "
             "(kinematic singularity); move the arm base or the grasp away from it"
         )
+    assert Ji is not None  # a failed inverse has cond = inf and was refused above
     return Ji
 
 
@@ -323,7 +325,7 @@ def task_regressor(
 
     ``v_r``, ``a_r`` are task-space reference twist and its derivative;
     ``Y_i = J^-T Y_SL(q, v, qdot_r, qddot_r)`` with ``qdot_r = J^-1 v_r`` and
-    ``qddot_r = J^-1 (a_r - Jdot qdot_r)`` (NOTES.md item 5).
+    ``qddot_r = J^-1 (a_r - Jdot qdot_r)`` (erratum 5, docs/conventions.md).
     """
     J = task_jacobian(arm, data, q)
     Ji = _square_inverse(arm, J)

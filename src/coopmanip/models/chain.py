@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InputError
 from .arm import ArmData, ArmModel, IKResult, inverse_kinematics, task_jacobian
 from .grasp import Grasp, grasp_jacobian
 
 __all__ = ["ChainInfeasibleError", "ChainState", "solve_chain_state"]
 
 
-class ChainInfeasibleError(ValueError):
+class ChainInfeasibleError(InputError):
     """Some arm cannot reach its grasp on the object at the asked pose."""
 
 

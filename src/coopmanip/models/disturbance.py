@@ -1,4 +1,4 @@
-"""The paper's disturbance regressors ``delta_i``, ``delta_O`` (NOTES.md item 10).
+"""The paper's disturbance regressors ``delta_i``, ``delta_O`` (erratum 10, docs/conventions.md).
 
 Shared by the plant (which applies ``d = delta dbar`` with the true ``dbar``)
 and the adaptive controller (which knows ``delta`` and estimates ``dbar``).
@@ -20,7 +20,9 @@ def paper_delta_agent(t: float, q_i: np.ndarray, dq_i: np.ndarray, omega: float,
     return np.linalg.norm(q_i) * np.sin(omega * t + phase) + dq_i
 
 
-def object_pose_norm(task: TaskSpace, p_WO: np.ndarray, R_WO: np.ndarray, v_O: np.ndarray, which: str = "pose") -> float:
+def object_pose_norm(
+    task: TaskSpace, p_WO: np.ndarray, R_WO: np.ndarray, v_O: np.ndarray, which: str = "pose"
+) -> float:
     """``||x_O||`` (``which="pose"``: position and roll-pitch-yaw) or ``||xdot_O||``
     (``"pose_rate"``: ``J_O(eta) v_O``), restricted to the task coordinates."""
     eta = rpy_from_matrix(R_WO)

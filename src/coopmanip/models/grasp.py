@@ -9,20 +9,22 @@ offset is ``p_EO_O = R_WO^T p_EO_W``. Twists/wrenches are ``[linear; angular]``.
     v_i = J_Oi v_O,   J_Oi = [[I3, S(p_EO_W)], [0, I3]],   G = [J_O1; ...; J_ON]
 
 Load distribution ``u = G_M^+ f_O`` with blocks ``J_Mi`` (Erhart and Hirche,
-2015), with NOTES.md erratum 1 applied (top-right block
+2015), with erratum 1 (docs/conventions.md) applied (top-right block
 ``m*_i S(p_EO_W) [J*_O]^-1``) and the condition of erratum 2
 (``sum_i m*_i p_EO = 0``) enforced. Then ``G^T G_M^+ = I6``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
 from ..conventions import cross, skew
+from ..errors import InputError
 
 __all__ = [
     "Grasp",
@@ -57,12 +59,12 @@ class Grasp:
         return -np.array(self.X_OE.translation)
 
     @staticmethod
-    def from_object_point(p_OE_O: np.ndarray, R_OE: np.ndarray) -> "Grasp":
+    def from_object_point(p_OE_O: np.ndarray, R_OE: np.ndarray) -> Grasp:
         """Grasp from the end-effector pose in the object frame (point on the object, m)."""
         return Grasp(pin.SE3(np.asarray(R_OE, dtype=float), np.asarray(p_OE_O, dtype=float)).inverse())
 
 
-class CentroidConditionError(ValueError):
+class CentroidConditionError(InputError):
     """The object's centre of mass is not the m*-weighted centroid of the grasp points."""
 
 
@@ -96,10 +98,12 @@ def grasp_matrix(p_EO_W: Sequence[np.ndarray]) -> np.ndarray:
     return np.vstack([grasp_jacobian(p) for p in p_EO_W])
 
 
-def check_centroid_condition(m_star: Sequence[float], p_EO_O: Sequence[np.ndarray], tol: float = 1e-9) -> None:
+def check_centroid_condition(
+    m_star: np.ndarray | Sequence[float], p_EO_O: Sequence[np.ndarray], tol: float = 1e-9
+) -> None:
     """Refuse grasps whose m*-weighted centroid is not the object's centre of mass.
 
-    ``sum_i m*_i p_EO_i = 0`` (NOTES.md erratum 2) is constant in object axes,
+    ``sum_i m*_i p_EO_i = 0`` (erratum 2, docs/conventions.md) is constant in object axes,
     so checking it once on the offline offsets covers the whole run.
     ``tol`` is in metres, on the weighted mean offset.
     """
@@ -152,25 +156,25 @@ class LoadDistribution:
 
     @staticmethod
     def create(
-        m_star: Sequence[float],
-        J_star: Sequence[float] | Sequence[np.ndarray],
+        m_star: np.ndarray | Sequence[float],
+        J_star: np.ndarray | Sequence[float] | Sequence[np.ndarray],
         p_EO_O: Sequence[np.ndarray],
         method: Method = "erhart_hirche",
         tol: float = 1e-9,
-    ) -> "LoadDistribution":
+    ) -> LoadDistribution:
         """Validated distribution; ``J_star`` entries may be scalars (times I3)."""
         m = np.asarray(m_star, dtype=float)
         Js = np.array([np.eye(3) * j if np.ndim(j) == 0 else np.asarray(j, dtype=float) for j in J_star])
         n = len(p_EO_O)
         if m.shape != (n,) or Js.shape != (n, 3, 3):
-            raise ValueError(f"load distribution: need one m* and one J* per agent ({n} agents)")
+            raise InputError(f"load distribution: need one m* and one J* per agent ({n} agents)")
         if not np.all(np.isfinite(m)) or np.any(m <= 0):
-            raise ValueError("load distribution: every m* must be a positive number")
+            raise InputError("load distribution: every m* must be a positive number")
         for i, J in enumerate(Js):
             if not np.allclose(J, J.T) or np.linalg.eigvalsh(J)[0] <= 0:
-                raise ValueError(f"load distribution: J*[{i}] must be symmetric positive definite")
+                raise InputError(f"load distribution: J*[{i}] must be symmetric positive definite")
         if method not in ("erhart_hirche", "moore_penrose", "equal"):
-            raise ValueError(f"load distribution: method {method!r} unknown; use erhart_hirche, moore_penrose or equal")
+            raise InputError(f"load distribution: method {method!r} unknown; use erhart_hirche, moore_penrose or equal")
         if method == "erhart_hirche":
             check_centroid_condition(m, p_EO_O, tol)
         return LoadDistribution(m, Js, method, tol)
@@ -218,6 +222,6 @@ def distribution_matrix(dist: LoadDistribution, R_WO: np.ndarray, p_EO_O: Sequen
 def internal_wrench_projector(G: np.ndarray, G_M_plus: np.ndarray) -> np.ndarray:
     """``I_6N - G_M^+ G^T``: maps any wrench stack to one with zero net object wrench.
 
-    ``G^T (I - G_M^+ G^T) = 0`` whenever ``G^T G_M^+ = I`` (NOTES.md item 9).
+    ``G^T (I - G_M^+ G^T) = 0`` whenever ``G^T G_M^+ = I`` (erratum 9, docs/conventions.md).
     """
     return np.eye(G.shape[0]) - G_M_plus @ G.T

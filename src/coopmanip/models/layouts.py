@@ -50,7 +50,10 @@ def four_ur5_box(robot: str = "ur5") -> Layout:
 
 
 def two_planar_widowx() -> Layout:
-    """Two planar WidowX-like arms 0.603 m apart holding the 0.135 m, 62 g cuboid (NOTES.md)."""
+    """Two planar WidowX-like arms 0.603 m apart holding the 0.135 m, 62 g cuboid.
+
+    The authors' figures; see docs/deviations.md.
+    """
     obj = box((0.135, 0.044, 0.044), 0.062)
     X_WO = pin.SE3(pin.utils.rotate("y", 0.1), np.array([0.3015, 0.0, 0.15]))
     arms = [

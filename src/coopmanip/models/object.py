@@ -12,7 +12,7 @@ origin of ``O``. With the 10 standard inertial parameters about ``O``
     g_O = [-m a_g; -S(h_W) a_g]
 
 ``C_O v_O`` reproduces the Newton-Euler bias terms, and ``Mdot_O - 2 C_O`` is
-skew-symmetric (derivation in docs/models.md), so the Slotine-Li regressor
+skew-symmetric (derivation in docs/conventions.md, Models), so the Slotine-Li regressor
 ``Y_O(R, v, v_r, a_r) theta_O = M_O a_r + C_O(v) v_r + g_O`` is exact for the
 adaptive law. With ``h = 0`` these are the paper's ``diag(m I3, I_W)`` terms.
 """
@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..conventions import skew
+from ..errors import InputError
 
 __all__ = [
     "RigidObject",
@@ -37,6 +38,7 @@ __all__ = [
 ]
 
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
+GRAVITY_W.setflags(write=False)  # a shared default argument: read-only
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,12 +61,12 @@ class RigidObject:
         object.__setattr__(self, "inertia", I)
         object.__setattr__(self, "com", np.asarray(self.com, dtype=float))
         if not (np.isfinite(self.mass) and self.mass > 0):
-            raise ValueError(f"object mass must be a positive number of kg, got {self.mass!r}")
+            raise InputError(f"object mass must be a positive number of kg, got {self.mass!r}")
         if I.shape != (3, 3) or not np.all(np.isfinite(I)) or not np.allclose(I, I.T, atol=1e-12):
-            raise ValueError("object inertia must be a finite symmetric 3x3 matrix in kg m^2")
+            raise InputError("object inertia must be a finite symmetric 3x3 matrix in kg m^2")
         ev = np.linalg.eigvalsh(I)
         if ev[0] <= 0 or ev[2] > ev[0] + ev[1] + 1e-12 * max(ev[2], 1.0):
-            raise ValueError(
+            raise InputError(
                 f"object inertia eigenvalues {ev} are not a physical rigid body's "
                 "(need positive values obeying the triangle inequality)"
             )
@@ -78,7 +80,7 @@ class RigidObject:
         return np.array(self.spatial_inertia().toDynamicParameters())
 
     @staticmethod
-    def from_parameters(theta: np.ndarray, name: str = "object") -> "RigidObject":
+    def from_parameters(theta: np.ndarray, name: str = "object") -> RigidObject:
         I = pin.Inertia.FromDynamicParameters(np.asarray(theta, dtype=float))
         return RigidObject(I.mass, I.inertia, I.lever, name)
 
@@ -87,7 +89,7 @@ def box(size: tuple[float, float, float], mass: float, name: str = "box") -> Rig
     """Homogeneous cuboid of edge lengths ``size`` (m, along O's x, y, z) and ``mass`` (kg)."""
     a, b, c = (float(s) for s in size)
     if min(a, b, c) <= 0:
-        raise ValueError(f"box size must be three positive lengths in m, got {size!r}")
+        raise InputError(f"box size must be three positive lengths in m, got {size!r}")
     I = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
     return RigidObject(float(mass), I, np.zeros(3), name, (a, b, c))
 

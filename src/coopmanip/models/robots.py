@@ -7,13 +7,14 @@ from dataclasses import dataclass, field
 from importlib import metadata, resources
 from pathlib import Path
 
-from .widowx import PlanarWidowXParameters
+from ..errors import InputError
 from .task import PLANAR_XZ_PITCH, SPATIAL, TaskSpace
+from .widowx import PlanarWidowXParameters
 
 __all__ = ["RobotDescription", "ROBOTS", "describe_robot", "example_robot_data_dir", "UnknownRobotError"]
 
 
-class UnknownRobotError(ValueError):
+class UnknownRobotError(InputError):
     """A robot name that is neither shipped nor an existing URDF path."""
 
 
@@ -37,7 +38,9 @@ class RobotDescription:
 def example_robot_data_dir() -> Path:
     """The ``robots/`` folder installed by the PyPI package ``example-robot-data``."""
     dist = metadata.distribution("example-robot-data")
-    path = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    # locate_file is typed as returning importlib's SimplePath protocol; for an installed
+    # (PathDistribution) package it is a pathlib.Path, so str() is the same path.
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not path.is_dir():
         raise FileNotFoundError(f"example-robot-data robots not found at {path}; reinstall example-robot-data")
     return path

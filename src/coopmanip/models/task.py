@@ -26,6 +26,8 @@ class TaskSpace:
     name: str
     rows: tuple[int, ...]
     P: np.ndarray = field(init=False, repr=False, compare=False)
+    _r: np.ndarray = field(init=False, repr=False, compare=False)
+    _rr: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         P = np.zeros((len(self.rows), 6))

@@ -1,10 +1,10 @@
 """The planar three-joint WidowX-like arm of the paper's experiment.
 
-Parameters are the figures from the authors' experiment code (NOTES.md, "Facts
-from the authors' own experiment code"); the URDF shipped in ``urdf/`` is the
+Parameters are the figures from the authors' experiment code (the public
+repository MatteoMast/widowx, commit 66f629d; docs/deviations.md); the URDF shipped in ``urdf/`` is the
 output of :func:`planar_widowx_urdf` with the defaults (a test checks it).
 
-Assumptions where the facts stop (also in docs/models.md):
+Assumptions where the facts stop (also in docs/deviations.md):
   * links lie along their local x axis, joints rotate about y; link 1's
     "across" offset is along local z;
   * each link's centre of mass is at half its length, its inertia about the

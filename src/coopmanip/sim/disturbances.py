@@ -5,7 +5,7 @@ The paper writes them on the left-hand side of the dynamics,
 so the plant applies ``-J_i^T d_i`` to agent i's joints and ``-d_O`` to the
 object (task coordinates of the scenario, lifted to 6-D for planar tasks).
 
-Paper models (simulation section; NOTES.md item 10), read as diagonal
+Paper models (simulation section; erratum 10 (docs/conventions.md)), read as diagonal
 regressors times constant unknown vectors ``dbar``:
 
     d_i = (||q_i|| sin(w_i t + phi_i) 1 + qdot_i) (.) dbar_i          (task dim)
@@ -20,8 +20,9 @@ agents' ``||q_i||``; ``object_norm="pose_rate"`` gives the literal form.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Protocol, Sequence
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class PaperAgentDisturbance:
     """The paper's ``d_i`` on agent ``agent``; ``dbar`` has one entry per task coordinate."""
 
     agent: int
-    dbar: Sequence[float]
+    dbar: np.ndarray | Sequence[float]
     omega: float
     phase: float
     _scratch: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -82,7 +83,7 @@ class PaperAgentDisturbance:
 class PaperObjectDisturbance:
     """The paper's ``d_O``; ``dbar`` has one entry per task coordinate."""
 
-    dbar: Sequence[float]
+    dbar: np.ndarray | Sequence[float]
     omega: float
     phase: float
     object_norm: Literal["pose", "pose_rate"] = "pose"

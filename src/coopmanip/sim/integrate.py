@@ -20,8 +20,8 @@ millimetres per second at 1 ms.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -62,6 +62,7 @@ def step(
         v1 = v + h * acc.a
         q1 = pin.integrate(m, q, h * v1)
     elif scheme == "rk4":
+
         def f(ts: float, dq: np.ndarray, vv: np.ndarray) -> np.ndarray:
             qq = pin.integrate(m, q, dq)
             tt, ww = forcing(ts, qq, vv)

@@ -210,9 +210,7 @@ def build_mujoco(plant: PlantModel, timestep: float = 1e-3, viscous_friction: bo
     if timestep <= 0:
         raise ValueError("build_mujoco: timestep must be positive")
     if np.any(plant.coulomb != 0):
-        raise ValueError(
-            "build_mujoco: the MuJoCo scene models no Coulomb joint friction; build the plant without it"
-        )
+        raise ValueError("build_mujoco: the MuJoCo scene models no Coulomb joint friction; build the plant without it")
     if np.any(plant.viscous != 0) and not viscous_friction:
         raise ValueError(
             "build_mujoco: the plant has viscous joint friction; pass viscous_friction=True to model it as "
@@ -315,7 +313,9 @@ def build_mujoco(plant: PlantModel, timestep: float = 1e-3, viscous_friction: bo
         dtype=int,
     )
     if model.nv != m.nv or model.nq != m.nq:
-        raise RuntimeError(f"build_mujoco: dimension mismatch (MuJoCo nq={model.nq} nv={model.nv}, plant {m.nq}/{m.nv})")
+        raise RuntimeError(
+            f"build_mujoco: dimension mismatch (MuJoCo nq={model.nq} nv={model.nv}, plant {m.nq}/{m.nv})"
+        )
     return MujocoScene(
         model=model,
         plant_q=np.array(plant_q, dtype=int),

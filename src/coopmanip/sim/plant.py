@@ -19,14 +19,15 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve
 
 from ..conventions import cross
+from ..errors import InputError
 from ..models.arm import ArmModel
 from ..models.chain import solve_chain_state
 from ..models.grasp import Grasp
@@ -96,7 +97,7 @@ class PlantModel:
     def planar(self) -> bool:
         return self.arms[0].task.dim < 6
 
-    def create_data(self) -> "PlantData":
+    def create_data(self) -> PlantData:
         # Planar arms leave the out-of-plane rows of the 6-D welds redundant (the
         # same three object coordinates held by every grasp): the constraint
         # Jacobian is rank-deficient and needs Pinocchio's proximal iterations
@@ -116,8 +117,9 @@ class PlantData:
     pin_data: pin.Data
     constraint_data: list[pin.RigidConstraintData]
     active: list[bool] = field(default_factory=list)
-    _cms: pin.StdVec_RigidConstraintModel | None = None
-    _cds: pin.StdVec_RigidConstraintData | None = None
+    # the active constraints, as constraintDynamics takes them (set by set_active_grasps)
+    _cms: pin.StdVec_RigidConstraintModel = field(default_factory=pin.StdVec_RigidConstraintModel)
+    _cds: pin.StdVec_RigidConstraintData = field(default_factory=pin.StdVec_RigidConstraintData)
     prox: pin.ProximalSettings = field(default_factory=lambda: pin.ProximalSettings(1e-12, 1e-12, 0.0, 1))
 
 
@@ -142,7 +144,7 @@ def true_arm(arm: ArmModel, truth: ArmTruth, index: int = 0) -> ArmModel:
     nb = m.njoints - 1
     scale = np.broadcast_to(np.asarray(truth.link_mass_scale, dtype=float), (nb,))
     if np.any(scale <= 0):
-        raise ValueError(f"agent {index}: link_mass_scale must be positive")
+        raise InputError(f"agent {index}: link_mass_scale must be positive")
     for j in range(1, m.njoints):
         I = m.inertias[j]
         m.inertias[j] = pin.Inertia(I.mass * scale[j - 1], I.lever, I.inertia * scale[j - 1])
@@ -154,7 +156,7 @@ def true_arm(arm: ArmModel, truth: ArmTruth, index: int = 0) -> ArmModel:
 def _per_dof(x, n: int, what: str) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{what} must be finite and non-negative")
+        raise InputError(f"{what} must be finite and non-negative")
     return arr
 
 

@@ -33,12 +33,13 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .outputs import atomic_write
 
 __all__ = ["Event", "AgentRecord", "SimulationResult"]
 
@@ -61,11 +62,17 @@ class Event:
     quantity: str = ""
 
     def to_dict(self) -> dict:
-        return {"time": self.time, "kind": self.kind, "message": self.message, "agent": self.agent,
-                "value": self.value, "quantity": self.quantity}
+        return {
+            "time": self.time,
+            "kind": self.kind,
+            "message": self.message,
+            "agent": self.agent,
+            "value": self.value,
+            "quantity": self.quantity,
+        }
 
     @staticmethod
-    def from_dict(d: dict) -> "Event":
+    def from_dict(d: dict) -> Event:
         return Event(d["time"], d["kind"], d["message"], d.get("agent", -1), d.get("value"), d.get("quantity", ""))
 
 
@@ -104,24 +111,19 @@ class SimulationResult:
     # --- persistence ---------------------------------------------------------
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the HDF5 file atomically (temporary file in the same folder, then rename)."""
+        """Write the HDF5 file atomically (:func:`~coopmanip.io.outputs.atomic_write`)."""
         import h5py
         import pinocchio as pin
 
-        from . import __version__
+        from .. import __version__
 
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_write(path) as tmp:
             with h5py.File(tmp, "w") as f:
                 f.attrs["scenario"] = self.scenario
                 f.attrs["coopmanip_version"] = __version__
                 f.attrs["pin_version"] = pin.__version__
-                f.attrs["created"] = self.attrs.get(
-                    "created", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-                )
+                f.attrs["created"] = self.attrs.get("created", _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"))
                 f.attrs["status"] = self.status
                 f.attrs["events"] = json.dumps([e.to_dict() for e in self.events])
                 for k, v in self.attrs.items():
@@ -144,15 +146,10 @@ class SimulationResult:
                         g.attrs[k] = v
                     for k, v in a.controller.items():
                         g[f"controller/{k}"] = v
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
         return path
 
     @staticmethod
-    def load(path: str | os.PathLike) -> "SimulationResult":
+    def load(path: str | os.PathLike) -> SimulationResult:
         import h5py
 
         with h5py.File(path, "r") as f:
@@ -163,7 +160,12 @@ class SimulationResult:
                 ctrl = {k: g[f"controller/{k}"][()] for k in g["controller"]} if "controller" in g else {}
                 agents.append(
                     AgentRecord(
-                        g["q"][()], g["dq"][()], g["tau_cmd"][()], g["tau"][()], g["wrench"][()], ctrl,
+                        g["q"][()],
+                        g["dq"][()],
+                        g["tau_cmd"][()],
+                        g["tau"][()],
+                        g["wrench"][()],
+                        ctrl,
                         {k: _plain(v) for k, v in g.attrs.items()},
                     )
                 )

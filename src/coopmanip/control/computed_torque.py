@@ -1,4 +1,4 @@
-"""Baselines the paper compares to, and the internal-wrench term of its Remark.
+"""The computed-torque baseline (and where the paper's earlier PPC lives).
 
 * The earlier PPC (the authors' previous work, as this paper uses it) is the
   same law with ``g_s = 1``, ``g_v = 200`` and no input-bound tuning:
@@ -9,39 +9,22 @@
   gives ``G^T u = M~ a + C~ v_O + g~`` and splits exactly per agent, so it
   runs through the same per-agent protocol; it shows what perfect knowledge
   of the model (not of the disturbances) buys.
-* :func:`internal_wrench_term`: agent i's block of ``(I_6N - G_M^+ G^T) f_int,d``
-  (NOTES.md item 9), from offline desired internal wrenches.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
+from ..errors import InputError
 from ..models.arm import task_dynamics
-from ..models.grasp import grasp_jacobian
 from ..models.object import object_coriolis_matrix, object_gravity, object_mass_matrix
 from .base import AgentContext, ControlOutput
-from .common import AgentDistribution, QuaternionTrack, estimate_object, quaternion_error
+from .common import AgentObserver, QuaternionTrack, quaternion_error
 
-__all__ = ["ComputedTorqueGains", "ComputedTorque", "internal_wrench_term"]
-
-
-def internal_wrench_term(
-    index: int, blocks: Sequence[np.ndarray], R_WO: np.ndarray, p_EO_O: Sequence[np.ndarray],
-    f_int_O: np.ndarray,
-) -> np.ndarray:
-    """Agent ``index``'s share of ``(I - G_M^+ G^T) f_int,d`` (6-D, world axes).
-
-    ``f_int_O`` (N x 6): desired wrench of each agent on the object at its
-    grasp point, in object axes (so a squeeze turns with the object).
-    ``blocks``: every agent's ``J_Mj`` at ``R_WO``.
-    """
-    f_W = [np.concatenate((R_WO @ f[:3], R_WO @ f[3:])) for f in np.asarray(f_int_O, dtype=float)]
-    net = sum(grasp_jacobian(R_WO @ p).T @ f for p, f in zip(p_EO_O, f_W))
-    return f_W[index] - blocks[index] @ net
+__all__ = ["ComputedTorqueGains", "ComputedTorque"]
 
 
 @dataclass(frozen=True)
@@ -59,25 +42,33 @@ class ComputedTorque:
     mean "perfect knowledge".
     """
 
-    def __init__(self, ctx: AgentContext, gains: ComputedTorqueGains = ComputedTorqueGains(),
-                 update_on_failure: bool = True):
+    def __init__(
+        self, ctx: AgentContext, gains: ComputedTorqueGains = ComputedTorqueGains(), update_on_failure: bool = True
+    ):
         if ctx.arm.is_redundant:
-            raise ValueError(f"agent {ctx.index}: computed torque here needs a square task Jacobian")
+            raise InputError(
+                f"agent {ctx.index} ({ctx.arm.name}): computed torque needs a square task Jacobian "
+                "(as many joints as task coordinates); use PPC for redundant arms"
+            )
         if ctx.trajectory is None:
-            raise ValueError(f"agent {ctx.index}: computed torque needs a desired trajectory")
+            raise InputError(f"agent {ctx.index}: computed torque needs a desired trajectory")
         self.ctx = ctx
-        self.data = ctx.arm.create_data()
+        self.observe = AgentObserver(ctx, update_on_failure)
         self.Kp = np.broadcast_to(np.asarray(gains.K_p, dtype=float), (6,)).copy()
         self.Kd = np.broadcast_to(np.asarray(gains.K_d, dtype=float), (6,)).copy()
         self.theta_O = ctx.obj.parameters()
-        self.dist = AgentDistribution(ctx.index, ctx.distribution, ctx.p_EO_O, ctx.failures, update_on_failure)
+        self.initialize(0.0, np.zeros(ctx.arm.nq), np.zeros(ctx.arm.nv))
+
+    def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None:
+        """Restart the quaternion sign tracks (the first sample then picks the sign)."""
         self.zO, self.zd = QuaternionTrack(), QuaternionTrack()
 
     def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
-        c, arm, d = self.ctx, self.ctx.arm, self.data
+        c, arm = self.ctx, self.ctx.arm
         P = arm.task
-        est = estimate_object(arm, d, c.grasp, q, dq)
-        ds = c.trajectory.sample(t)
+        o = self.observe(t, q, dq)
+        est, ds = o.est, o.desired
+        assert ds is not None  # the constructor refused a context without a trajectory
         R = est.X_WO.rotation
         z_d = self.zd.update(ds.R)
         z_O = self.zO.update(R, reference=z_d if self.zO.z is None else None)
@@ -85,13 +76,15 @@ class ComputedTorque:
         # e_eps ~ half the rotation vector from O to d: the factor 2 makes K_p act on angles.
         e = np.concatenate((est.X_WO.translation - ds.p, -2.0 * e_z[1:]))
         a = ds.a - self.Kd * (est.v_O - ds.v) - self.Kp * e
-        f_O = (object_mass_matrix(self.theta_O, R) @ a + object_coriolis_matrix(self.theta_O, R, est.v_O) @ est.v_O
-               + object_gravity(self.theta_O, R, c.gravity_W))
-        J_M = self.dist.block(t, R)
-        td = task_dynamics(arm, d, q, dq)
+        f_O = (
+            object_mass_matrix(self.theta_O, R) @ a
+            + object_coriolis_matrix(self.theta_O, R, est.v_O) @ est.v_O
+            + object_gravity(self.theta_O, R, c.gravity_W)
+        )
+        td = task_dynamics(arm, self.observe.data, q, dq)
         v_i = P.vec(est.J_O @ est.v_O)
         a_i = P.vec(est.J_O @ a + est.J_O_dot @ est.v_O)
-        u = P.vec(J_M @ f_O) + td.M @ a_i + td.C @ v_i + td.g
-        if c.internal_wrench_O is not None:
-            u = u + P.vec(internal_wrench_term(c.index, self.dist.all_blocks(t, R), R, c.p_EO_O, c.internal_wrench_O))
+        u = P.vec(o.J_M @ f_O) + td.M @ a_i + td.C @ v_i + td.g
+        if o.internal is not None:
+            u = u + P.vec(o.internal)
         return ControlOutput(td.J.T @ u, {"e": e, "u": u})

@@ -4,19 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import quat_conjugate, quat_product
-from .results import SimulationResult
+from ..conventions import rotation_angle_between
+from ..io.results import SimulationResult
 
-__all__ = ["compute_metrics", "orientation_error_angle"]
-
-
-def orientation_error_angle(q_wxyz: np.ndarray, qd_wxyz: np.ndarray) -> np.ndarray:
-    """Angle (rad, in [0, pi]) of the rotation between two quaternion sequences (T, 4)."""
-    out = np.empty(len(q_wxyz))
-    for k, (a, b) in enumerate(zip(q_wxyz, qd_wxyz)):
-        e = quat_product(b, quat_conjugate(a))
-        out[k] = 2.0 * np.arccos(min(1.0, abs(float(e[0]))))
-    return out
+__all__ = ["compute_metrics"]
 
 
 def _funnel_ratio(r: SimulationResult, e: str, rho: str) -> float | None:
@@ -25,7 +16,7 @@ def _funnel_ratio(r: SimulationResult, e: str, rho: str) -> float | None:
     return float(max(vals)) if vals else None
 
 
-def compute_metrics(r: SimulationResult, scenario: str, controller: str, backend: str = "pinocchio") -> dict:
+def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict:
     """Metrics of one run. Errors are taken against the logged desired trajectory;
     "steady" means the maximum over the last 10 % of the logged samples."""
     T = len(r.time)
@@ -33,7 +24,8 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str, backend
     wall = float(r.attrs.get("wall_time_s", float("nan")))
     m: dict = {
         "scenario": scenario,
-        "backend": backend,
+        "backend": r.attrs.get("backend", "pinocchio"),
+        "implementation": r.attrs.get("implementation", "python"),
         "controller": controller,
         "status": r.status,
         "sim_time_s": sim_time,
@@ -44,7 +36,7 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str, backend
     if T == 0:
         return m
     pos_err = np.linalg.norm(r.object_position - r.desired_position, axis=1)
-    ang_err = orientation_error_angle(r.object_quat_wxyz, r.desired_quat_wxyz)
+    ang_err = rotation_angle_between(r.object_quat_wxyz, r.desired_quat_wxyz)
     tail = slice(int(0.9 * T), T)
     m["max_position_error_m"] = float(np.nanmax(pos_err))
     m["max_orientation_error_rad"] = float(np.nanmax(ang_err))

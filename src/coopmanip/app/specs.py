@@ -1,36 +1,52 @@
-"""Scenario files: TOML validated by pydantic (unknown keys rejected). Every field is
-documented in docs/scenarios.md.
+"""Scenario building blocks (pydantic, unknown keys rejected): poses, arms, object, trajectory,
+distribution, disturbances, sensors, failures, simulation and outputs; each documented in docs/scenarios.md.
 
-``load_scenario(name_or_path)`` returns a :class:`Scenario`; any problem is a
-:class:`ScenarioError` whose message is one line naming the field and the fix.
+A spec that has a domain counterpart builds it by keyword (``to_domain()``),
+and its validation is the domain object's own: a spec's validator builds the
+domain object, so a rule is written once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-import tomllib
-from importlib import resources
-from pathlib import Path
-from typing import Annotated, Literal, Union
+import typing
+from typing import Annotated, Literal
 
 import numpy as np
 import pinocchio as pin
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from .conventions import matrix_from_quat, matrix_from_rpy
+from ..control.ppc import Funnel
+from ..conventions import matrix_from_quat, matrix_from_rpy
+from ..errors import InputError
+from ..models.object import RigidObject, box
+from ..models.trajectory import ConstantPose, EulerSinusoid, MinimumJerkWaypoints, Trajectory
+from ..sim.config import AgentFailure, SensorModel, SimulationConfig
 
 __all__ = [
     "ScenarioError",
-    "Scenario",
     "PoseSpec",
-    "load_scenario",
-    "parse_scenario",
-    "builtin_scenarios",
-    "scenario_text",
+    "ArmTruthSpec",
+    "ArmSpec",
+    "InertiaSpec",
+    "ObjectSpec",
+    "DistributionSpec",
+    "SinusoidSpec",
+    "ConstantSpec",
+    "WaypointsSpec",
+    "TrajectorySpec",
+    "FunnelSpec",
+    "DisturbanceSpec",
+    "SensorSpec",
+    "FailureSpec",
+    "SimulationSpec",
+    "OutputSpec",
+    "TRAJECTORY_KINDS",
 ]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """Bad scenario input; ``str(e)`` is one line naming the field and the fix."""
 
 
@@ -59,7 +75,9 @@ class PoseSpec(_Spec):
     quat_wxyz: tuple[float, float, float, float] | None = None
     rotation: tuple[Vec3, Vec3, Vec3] | None = None
 
-    _fin = field_validator("position", "rpy", "rpy_deg", "quat_wxyz", "rotation")(lambda v: v if v is None else _finite(v))
+    _fin = field_validator("position", "rpy", "rpy_deg", "quat_wxyz", "rotation")(
+        lambda v: v if v is None else _finite(v)
+    )
 
     @model_validator(mode="after")
     def _one_orientation(self):
@@ -171,6 +189,33 @@ class ObjectSpec(InertiaSpec):
             raise ValueError("give size (box) or inertia")
         return self
 
+    def to_domain(self) -> RigidObject:
+        """The true object."""
+        return _rigid_object(self, None, "object")
+
+    def nominal_domain(self, true: RigidObject) -> RigidObject:
+        """What the controllers believe: ``nominal``'s fields over the true object's."""
+        return _rigid_object(self.nominal, true, "object (nominal)") if self.nominal is not None else true
+
+
+def _rigid_object(spec: InertiaSpec, base: RigidObject | None, name: str) -> RigidObject:
+    # base is None only for the true object, whose ObjectSpec validator requires
+    # mass and one of size or inertia: the fall-backs on base are then not reached.
+    if spec.mass is not None:
+        mass = spec.mass
+    else:
+        assert base is not None, "ObjectSpec requires mass"
+        mass = base.mass
+    com = np.asarray(spec.com, float) if spec.com is not None else (base.com if base is not None else np.zeros(3))
+    size = spec.size if spec.size is not None else (base.size if base is not None else None)
+    if spec.inertia is not None:
+        return RigidObject(mass, np.asarray(spec.inertia, float), com, name, size)
+    if size is not None:
+        b = box(size, mass, name)
+        return RigidObject(b.mass, b.inertia, com, name, b.size)
+    assert base is not None, "ObjectSpec requires size or inertia"
+    return RigidObject(mass, base.inertia, com, name, base.size)
+
 
 class DistributionSpec(_Spec):
     """Load distribution: ``method`` and the Erhart-Hirche coefficients ``m_star``
@@ -192,11 +237,19 @@ class SinusoidSpec(_Spec):
 
     _fin = field_validator("offset", "amplitude", "omega", "phase")(lambda v: _finite(v))
 
+    def to_domain(self) -> Trajectory:
+        return EulerSinusoid(
+            np.array(self.offset), np.array(self.amplitude), np.array(self.omega), np.array(self.phase)
+        )
+
 
 class ConstantSpec(_Spec):
     kind: Literal["constant"]
     position: Vec3
     rpy: Vec3 = (0.0, 0.0, 0.0)
+
+    def to_domain(self) -> Trajectory:
+        return ConstantPose(np.array(self.position), np.array(self.rpy))
 
 
 class WaypointsSpec(_Spec):
@@ -216,8 +269,18 @@ class WaypointsSpec(_Spec):
             raise ValueError("times must be strictly increasing")
         return self
 
+    def to_domain(self) -> Trajectory:
+        return MinimumJerkWaypoints(
+            tuple(self.times),
+            tuple((x, y, z) for x, y, z in self.positions),
+            tuple((r, p, y) for r, p, y in self.rpy),
+        )
 
-TrajectorySpec = Annotated[Union[SinusoidSpec, ConstantSpec, WaypointsSpec], Field(discriminator="kind")]
+
+TrajectorySpec = Annotated[SinusoidSpec | ConstantSpec | WaypointsSpec, Field(discriminator="kind")]
+_TRAJECTORIES = typing.get_args(typing.get_args(TrajectorySpec)[0])
+#: The ``trajectory.kind`` tags.
+TRAJECTORY_KINDS = tuple(typing.get_args(c.model_fields["kind"].annotation)[0] for c in _TRAJECTORIES)
 
 
 class FunnelSpec(_Spec):
@@ -229,57 +292,12 @@ class FunnelSpec(_Spec):
     start: Literal["given", "abs", "norm"] = "given"
 
     @model_validator(mode="after")
-    def _pos(self):
-        if not (self.decay > 0 and self.rho_inf > 0 and self.value >= 0):
-            raise ValueError("decay and rho_inf must be positive and value non-negative")
+    def _valid(self):
+        self.to_domain()
         return self
 
-
-class _ControllerCommon(_Spec):
-    update_on_failure: bool = True
-    internal_wrench: list[Vec6] | None = None
-
-
-class AdaptiveSpec(_ControllerCommon):
-    kind: Literal["adaptive"]
-    k_p: float | Vec3 = 1.0
-    k_zeta: float | Vec3 = 1.0
-    K_v: float | list[float] = 1.0
-    gamma_i: float = 1.0
-    gamma_O: float = 1.0
-    beta_i: float = 1.0
-    beta_O: float = 1.0
-    error: Literal["quaternion", "unwinding_free"] = "quaternion"
-    delta: Literal["none", "paper"] = "none"
-    quaternion_sign: Literal["nearest", "canonical"] = "nearest"
-
-
-class PPCSpec(_ControllerCommon):
-    kind: Literal["ppc"]
-    g_s: float
-    g_v: float
-    funnels_s: FunnelSpec | list[FunnelSpec]
-    funnels_v: FunnelSpec | list[FunnelSpec]
-    pitch_horizon: float | None = None
-    k_posture: float = 10.0
-    k_damping: float = 2.0
-
-
-class ComputedTorqueSpec(_ControllerCommon):
-    """Exact-model computed torque (it is given the true arm and object models)."""
-
-    kind: Literal["computed_torque"]
-    K_p: float | Vec6 = 100.0
-    K_d: float | Vec6 = 20.0
-
-
-class GravityCompensationSpec(_ControllerCommon):
-    kind: Literal["gravity_compensation"]
-
-
-ControllerSpec = Annotated[
-    Union[AdaptiveSpec, PPCSpec, ComputedTorqueSpec, GravityCompensationSpec], Field(discriminator="kind")
-]
+    def to_domain(self) -> Funnel:
+        return Funnel(**self.model_dump())
 
 
 class DisturbanceSpec(_Spec):
@@ -305,6 +323,14 @@ class SensorSpec(_Spec):
     delay_samples: Literal[0, 1] = 0
     seed: int = 0
 
+    @model_validator(mode="after")
+    def _valid(self):
+        self.to_domain()
+        return self
+
+    def to_domain(self) -> SensorModel:
+        return SensorModel(**self.model_dump())
+
 
 class FailureSpec(_Spec):
     """Agent ``agent`` fails at ``time`` (s): ``limp`` or ``release``; ``announced``
@@ -314,6 +340,9 @@ class FailureSpec(_Spec):
     time: float
     mode: Literal["limp", "release"] = "limp"
     announced: bool = True
+
+    def to_domain(self) -> AgentFailure:
+        return AgentFailure(self.agent, self.time, self.mode)
 
 
 class SimulationSpec(_Spec):
@@ -337,129 +366,29 @@ class SimulationSpec(_Spec):
     log_dense_until: float = 0.0
     drift_tolerance: float = 1e-6
     backend: Literal["pinocchio", "mujoco"] = "pinocchio"
+    implementation: Literal["compiled", "python"] | None = None
 
-    @field_validator("duration", "dt")
-    @classmethod
-    def _positive(cls, v):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError("must be a positive number of seconds")
-        return v
+    @model_validator(mode="after")
+    def _valid(self):
+        self.to_domain()
+        return self
 
-    @field_validator("log_every")
-    @classmethod
-    def _log(cls, v):
-        if v < 1:
-            raise ValueError("must be a positive integer")
-        return v
+    def to_domain(
+        self, torque_limits: list[np.ndarray] | None = None, implementation: str | None = None
+    ) -> SimulationConfig:
+        """The loop's settings, with per-agent ``torque_limits`` (N m) and, when the
+        scenario leaves it open, the ``implementation`` resolved by the caller."""
+        same = {f.name for f in dataclasses.fields(SimulationConfig)} & set(type(self).model_fields)
+        return SimulationConfig(
+            **{k: getattr(self, k) for k in same if k not in ("sensor", "failures", "implementation")},
+            implementation=self.implementation or implementation or "python",
+            sensor=self.sensor.to_domain(),
+            failures=[f.to_domain() for f in self.failures],
+            torque_limits=torque_limits,
+        )
 
 
 class OutputSpec(_Spec):
-    """``figures``: which figure set to draw (auto picks from the controller),
-    ``compare_with``: a built-in scenario whose result is overlaid (PPC figures)."""
+    """``figures``: which figure set to draw (auto picks from the controller)."""
 
     figures: Literal["auto", "adaptive", "ppc", "experiment", "generic", "none"] = "auto"
-    compare_with: str | None = None
-
-
-class Scenario(_Spec):
-    """A whole experiment: arms, object, distribution, trajectory, controller, simulation, outputs."""
-
-    name: str
-    description: str = ""
-    deviations: list[str] = []
-    object: ObjectSpec
-    arms: list[ArmSpec] = Field(min_length=1)
-    distribution: DistributionSpec = DistributionSpec()
-    trajectory: TrajectorySpec
-    initial: PoseSpec | None = None
-    controller: ControllerSpec
-    simulation: SimulationSpec
-    outputs: OutputSpec = OutputSpec()
-
-    @model_validator(mode="after")
-    def _sizes(self):
-        n = len(self.arms)
-        d = self.distribution
-        if d.m_star is not None and len(d.m_star) != n:
-            raise ValueError(f"distribution.m_star needs {n} entries (one per arm)")
-        if d.J_star is not None and len(d.J_star) != n:
-            raise ValueError(f"distribution.J_star needs {n} entries (one per arm)")
-        for f in self.simulation.failures:
-            if not 0 <= f.agent < n:
-                raise ValueError(f"simulation.failures: agent {f.agent} does not exist (0..{n - 1})")
-        return self
-
-
-# --- loading ---------------------------------------------------------------------
-
-_BUILTIN = "coopmanip.scenarios"
-
-
-def builtin_scenarios() -> list[str]:
-    """Names of the scenarios shipped with the package."""
-    root = resources.files(_BUILTIN)
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
-
-
-def scenario_text(name_or_path: str) -> tuple[str, str]:
-    """``(text, source)`` of a built-in scenario name or a TOML path."""
-    if name_or_path in builtin_scenarios():
-        return (resources.files(_BUILTIN) / f"{name_or_path}.toml").read_text(), f"built-in {name_or_path}"
-    p = Path(name_or_path)
-    if not p.is_file():
-        raise ScenarioError(
-            f"scenario {name_or_path!r}: neither a built-in name ({', '.join(builtin_scenarios())}) "
-            "nor an existing TOML file; check the spelling or the path"
-        )
-    try:
-        return p.read_text(), str(p)
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"scenario {name_or_path!r}: cannot read it ({e}); fix the file's permissions or encoding")
-
-
-def _loc(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in ("sinusoid", "constant", "waypoints", "adaptive", "ppc", "computed_torque",
-                      "gravity_compensation") or "[" in str(part):
-            continue  # discriminated-union tags and type annotations add noise
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
-
-
-def _hint(err: dict) -> str:
-    t = err["type"]
-    if t == "extra_forbidden":
-        return "remove it or check its spelling (unknown keys are rejected)"
-    if t == "missing":
-        return "add it"
-    if t.endswith("_parsing") or t.endswith("_type") or t == "tuple_type":
-        return f"give a value of the right type ({err['msg'].lower()})"
-    if t == "union_tag_invalid" or t == "literal_error":
-        return err["msg"].replace("Input should be", "use")
-    if t == "too_short" or t == "too_long":
-        return err["msg"]
-    return err["msg"].replace("Value error, ", "")
-
-
-def parse_scenario(text: str, source: str = "scenario") -> "Scenario":
-    """Validate TOML ``text``; raises :class:`ScenarioError` with one line."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{source}: malformed TOML ({e}); fix the syntax at that line")
-    try:
-        return Scenario.model_validate(data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        more = f" (and {e.error_count() - 1} more problems)" if e.error_count() > 1 else ""
-        raise ScenarioError(f"{source}: {_loc(err['loc'])}: {_hint(err)}{more}") from None
-
-
-def load_scenario(name_or_path: str) -> tuple["Scenario", str]:
-    """``(scenario, text)`` for a built-in name or a TOML path."""
-    text, source = scenario_text(name_or_path)
-    return parse_scenario(text, source), text

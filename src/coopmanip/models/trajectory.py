@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
-from .conventions import euler_rate_matrix, euler_rate_matrix_dot, matrix_from_rpy, quat_from_matrix
+from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, matrix_from_rpy, quat_from_matrix
 
 __all__ = [
     "DesiredState",
@@ -131,7 +131,7 @@ class MinimumJerkWaypoints:
     rpy: tuple[tuple[float, float, float], ...]
 
     def sample(self, t: float) -> DesiredState:
-        from .conventions import wrap_angle
+        from ..conventions import wrap_angle
 
         ts = np.asarray(self.times, dtype=float)
         X = np.hstack((np.asarray(self.positions, float), np.asarray(self.rpy, float)))

@@ -1,0 +1,1 @@
+"""The application: scenario files, building and checking a run, the one run pipeline, reproduction and claims."""

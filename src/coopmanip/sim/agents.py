@@ -1,0 +1,130 @@
+"""The agents' side of the loop: failures, sensors, each controller in zero-order hold, saturation.
+
+Each control period every working agent's controller is called with
+``(t, q_i, qdot_i)`` of its own arm as its sensors report them and nothing
+else; its command is saturated per joint at the run's limits (unless the run
+asks for unclipped torques) and held until the next period. A failed agent
+commands zero torque from its failure on.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.base import AgentController, ControllerStop, as_controller
+from ..io.results import Event
+from ..models.arm import SingularConfigurationError
+from .config import AgentFailure, SimulationConfig
+from .disturbances import Disturbance
+from .integrate import Forcing
+from .plant import PlantModel
+from .sensors import Sensors
+
+__all__ = ["AgentBank", "RunStop", "torque_limits", "make_forcing"]
+
+log = logging.getLogger(__name__)
+
+
+class RunStop(Exception):
+    """The run cannot go on; ``event`` says why (recorded, then the run ends as ``status``)."""
+
+    def __init__(self, event: Event, status: str):
+        super().__init__(event.message)
+        self.event, self.status = event, status
+
+
+def torque_limits(plant: PlantModel, config: SimulationConfig) -> list[np.ndarray]:
+    """Per-agent joint torque limits (N m): the configured ones, else the URDF efforts."""
+    return [
+        np.asarray(
+            config.torque_limits[i] if config.torque_limits is not None else plant.arms[i].effort_limit, dtype=float
+        )
+        * np.ones(plant.arms[i].nv)
+        for i in range(plant.n_agents)
+    ]
+
+
+@dataclass
+class AgentBank:
+    """Every agent's controller, sensors, held command and failure state."""
+
+    plant: PlantModel
+    controllers: Sequence[AgentController | Callable]
+    config: SimulationConfig
+
+    def __post_init__(self) -> None:
+        N = self.plant.n_agents
+        if len(self.controllers) != N:
+            raise ValueError(f"simulate: {len(self.controllers)} controllers for {N} agents")
+        self.agents: list[AgentController] = [as_controller(c) for c in self.controllers]
+        self.limits = torque_limits(self.plant, self.config)
+        self.sensors = Sensors(self.config.sensor, N)
+        self.failed: list[str | None] = [None] * N
+        self.pending: list[AgentFailure] = sorted(self.config.failures, key=lambda f: f.time)
+        self.tau_cmd = [np.zeros(a.nv) for a in self.plant.arms]
+        self.tau_applied = [np.zeros(a.nv) for a in self.plant.arms]
+        self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
+
+    def failures_due(self, t: float) -> list[AgentFailure]:
+        """Failures whose time has come at ``t`` (s); their agents command zero torque from now on."""
+        due = []
+        while self.pending and self.pending[0].time <= t + 1e-12:
+            f = self.pending.pop(0)
+            self.failed[f.agent] = f.mode
+            self.tau_cmd[f.agent] = np.zeros(self.plant.arms[f.agent].nv)
+            self.tau_applied[f.agent] = self.tau_cmd[f.agent]
+            due.append(f)
+        return due
+
+    def control(self, t: float, q: np.ndarray, v: np.ndarray, start: bool = False) -> None:
+        """One control instant: read, (``start``: initialize,) compute, saturate, hold.
+
+        Raises :class:`RunStop` when a controller stops the run, meets a
+        singular configuration or commands a non-finite torque.
+        """
+        p = self.plant
+        for i, ctrl in enumerate(self.agents):
+            if self.failed[i] is not None:
+                continue
+            qm, dqm = self.sensors.read(i, q[p.q_slices[i]], v[p.v_slices[i]])
+            try:
+                if start:
+                    ctrl.initialize(t, qm, dqm)
+                out = ctrl(t, qm, dqm)
+                tc = np.asarray(out.tau, dtype=float)
+                if not np.all(np.isfinite(tc)):
+                    raise ControllerStop(f"agent {i}: non-finite torque command at t = {t:.4f} s", t, "tau_cmd")
+            except ControllerStop as e:
+                raise RunStop(Event(e.time, "controller_stop", str(e), i, e.value, e.quantity), "stopped") from e
+            except SingularConfigurationError as e:
+                raise RunStop(
+                    Event(t, "singular_configuration", f"agent {i}: {e} at t = {t:.4f} s", i), "stopped"
+                ) from e
+            self.internals[i] = dict(out.internals)
+            self.tau_cmd[i] = tc
+            self.tau_applied[i] = np.clip(tc, -self.limits[i], self.limits[i]) if self.config.saturate else tc
+
+
+def make_forcing(plant: PlantModel, bank: AgentBank, disturbances: Sequence[Disturbance]) -> Forcing:
+    """``forcing(t, q, v)``: the held, saturated arm torques plus the disturbances at ``(t, q, v)``."""
+    n_arm = plant.object_v.start
+
+    def forcing(t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        tau = np.zeros(plant.model.nv)
+        for i in range(plant.n_agents):
+            tau[plant.v_slices[i]] = bank.tau_applied[i]
+        w = None
+        for dist in disturbances:
+            jt = dist.joint_torque(plant, t, q, v)
+            if jt is not None:
+                tau[:n_arm] += jt[:n_arm]
+            ow = dist.object_wrench(plant, t, q, v)
+            if ow is not None:
+                w = ow if w is None else w + ow
+        return tau, w
+
+    return forcing

@@ -1,0 +1,144 @@
+"""Run settings of the sampled-data loop: duration and steps, control rate, sensors, failures, limits, engine."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..errors import InputError
+from .integrate import SCHEMES
+from .plant import PlantModel
+
+__all__ = ["AgentFailure", "SensorModel", "SimulationConfig", "BACKENDS", "IMPLEMENTATIONS"]
+
+#: Physics engines a run can use (``SimulationConfig.backend``); see :mod:`coopmanip.sim.engines`.
+BACKENDS = ("pinocchio", "mujoco")
+#: Implementations of the loop (``SimulationConfig.implementation``): the Python reference, or the
+#: compiled core (``coopmanip_core``), which runs the same loop in C++; see :mod:`coopmanip.sim.compiled`.
+IMPLEMENTATIONS = ("python", "compiled")
+
+
+@dataclass(frozen=True)
+class AgentFailure:
+    """Agent ``agent`` fails at ``time`` (s): ``limp`` (zero torque, still grasping)
+    or ``release`` (zero torque and its grasp constraint removed)."""
+
+    agent: int
+    time: float
+    mode: Literal["limp", "release"] = "limp"
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("limp", "release"):
+            raise InputError(f"failure of agent {self.agent}: mode {self.mode!r}; use limp or release")
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Joint sensors: Gaussian noise (rad, rad/s), encoder resolution (rad, 0 = ideal),
+    ``delay_samples`` control periods of delay (0 or 1), ``seed`` for the noise."""
+
+    noise_q_std: float = 0.0
+    noise_dq_std: float = 0.0
+    encoder_resolution: float = 0.0
+    delay_samples: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.delay_samples not in (0, 1):
+            raise InputError("sensor.delay_samples must be 0 or 1")
+        if not (self.noise_q_std >= 0 and self.noise_dq_std >= 0 and self.encoder_resolution >= 0):
+            raise InputError("sensor: noise_q_std, noise_dq_std and encoder_resolution must be non-negative")
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Run settings.
+
+    ``dt`` integration step (s); ``control_rate`` (Hz, default ``1/dt``) must
+    make the control period a whole number of steps. ``torque_limits``: one
+    array per agent (N m); default the URDF effort limits. ``log_every``:
+    record every n-th step (every step while ``t < log_dense_until``, s).
+    ``drift_tolerance``: a constraint residual above it (m or rad) is
+    reported. ``saturate=False`` records the limits but applies the commands
+    unclipped (the paper's comparison PPC ignores input bounds). ``backend``:
+    the physics engine, ``"pinocchio"`` (the exact plant) or ``"mujoco"``
+    (see :mod:`coopmanip.sim.engines`; RK4 only, no Coulomb friction).
+    ``implementation``: ``"python"`` (the reference) or ``"compiled"`` (the
+    same loop in C++; Pinocchio engine only).
+
+    Field checks happen at construction (:class:`~coopmanip.errors.InputError`);
+    :meth:`validate` adds the checks that need the plant.
+    """
+
+    duration: float
+    dt: float = 1e-3
+    control_rate: float | None = None
+    scheme: str = "rk4"
+    project: bool = True
+    torque_limits: Sequence[np.ndarray] | None = None
+    sensor: SensorModel = field(default_factory=SensorModel)
+    failures: Sequence[AgentFailure] = ()
+    log_every: int = 1
+    drift_tolerance: float = 1e-6
+    saturate: bool = True
+    log_dense_until: float = 0.0
+    backend: str = "pinocchio"
+    implementation: str = "python"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise InputError("duration must be a positive number of seconds")
+        if not (np.isfinite(self.dt) and 0 < self.dt <= 0.1):
+            raise InputError("dt must be in (0, 0.1] s")
+        if self.scheme not in SCHEMES:
+            raise InputError(f"scheme must be one of {', '.join(SCHEMES)}")
+        if self.backend not in BACKENDS:
+            raise InputError(f"backend must be one of {', '.join(BACKENDS)}, not {self.backend!r}")
+        if self.backend == "mujoco" and self.scheme != "rk4":
+            raise InputError('backend "mujoco" integrates with MuJoCo\'s RK4 only; use scheme = "rk4"')
+        if self.implementation not in IMPLEMENTATIONS:
+            raise InputError(f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, not {self.implementation!r}")
+        if self.implementation == "compiled" and self.backend != "pinocchio":
+            raise InputError(
+                'implementation "compiled" runs the Pinocchio plant only; use backend = "pinocchio" '
+                'or implementation = "python"'
+            )
+        if not (isinstance(self.log_every, int) and self.log_every >= 1):
+            raise InputError("log_every must be a positive integer")
+        self.control_every()
+
+    @property
+    def n_steps(self) -> int:
+        """Integration steps of the run."""
+        return int(round(self.duration / self.dt))
+
+    def control_every(self) -> int:
+        """Integration steps per control period."""
+        rate = self.control_rate if self.control_rate is not None else 1.0 / self.dt
+        n = int(round(1.0 / (rate * self.dt)))
+        if n < 1 or abs(n * self.dt * rate - 1.0) > 1e-9:
+            raise InputError(
+                f"control_rate {rate:g} Hz is not a whole number of integration steps of {self.dt:g} s; "
+                f"choose dt = 1/({rate:g} k) s for an integer k"
+            )
+        return n
+
+    def logged(self, k: int) -> bool:
+        """Whether step ``k`` is recorded."""
+        return k % self.log_every == 0 or k * self.dt < self.log_dense_until
+
+    def validate(self, plant: PlantModel) -> None:
+        """The checks that need the plant (agent counts, the engine's model limits)."""
+        if self.torque_limits is not None and len(self.torque_limits) != plant.n_agents:
+            raise InputError("torque_limits: one array per agent")
+        for f in self.failures:
+            if not 0 <= f.agent < plant.n_agents:
+                raise InputError(f"failure {f}: agent index out of range (0..{plant.n_agents - 1})")
+        if self.backend == "mujoco" and np.any(plant.coulomb != 0):
+            raise InputError(
+                'backend "mujoco" models no Coulomb joint friction; set the arms\' '
+                'truth.coulomb_friction to 0 or use backend = "pinocchio"'
+            )

@@ -1,0 +1,43 @@
+"""The run's events as they happen: failures, stops, constraint drift, non-finite states; each is also logged."""
+
+from __future__ import annotations
+
+import logging
+
+from ..io.results import Event
+from .config import AgentFailure
+
+__all__ = ["EventLog"]
+
+log = logging.getLogger(__name__)
+
+
+class EventLog:
+    """Collects :class:`~coopmanip.io.results.Event` records; drift is reported once, when it starts."""
+
+    def __init__(self, drift_tolerance: float):
+        self.events: list[Event] = []
+        self.drift_tolerance = drift_tolerance
+        self.drifting = False
+
+    def failure(self, f: AgentFailure, t: float) -> None:
+        msg = f"agent {f.agent} failed ({f.mode}) at t = {t:.4f} s"
+        log.warning(msg)
+        self.events.append(Event(t, "agent_failure", msg, f.agent))
+
+    def stop(self, event: Event) -> None:
+        log.error("run stopped: %s", event.message)
+        self.events.append(event)
+
+    def non_finite(self, t: float, detail: str = "") -> None:
+        msg = f"non-finite plant state at t = {t:.4f} s" + (f" ({detail})" if detail else "")
+        log.error(msg)
+        self.events.append(Event(t, "non_finite", msg))
+
+    def residual(self, t: float, value: float) -> None:
+        """Report the first logged constraint residual above the tolerance (m or rad)."""
+        if value > self.drift_tolerance and not self.drifting:
+            self.drifting = True
+            msg = f"constraint residual {value:.3g} exceeds {self.drift_tolerance:g} at t = {t:.4f} s"
+            log.warning(msg)
+            self.events.append(Event(t, "constraint_drift", msg, -1, value))

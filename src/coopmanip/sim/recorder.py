@@ -1,0 +1,148 @@
+"""What a run records: preallocated logs at the logged steps, finished into a :class:`SimulationResult`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..conventions import quat_from_matrix, quat_wxyz_from_xyzw
+from ..io.results import AgentRecord, Event, SimulationResult
+from ..models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
+from ..models.trajectory import Trajectory
+from .agents import AgentBank
+from .config import SimulationConfig
+from .engines import Engine, EngineStep
+from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist
+
+__all__ = ["Recorder"]
+
+
+class Recorder:
+    """Logs of one run, ``T`` rows preallocated from the configuration's logging rule.
+
+    Per logged step: the object pose (quaternion kept continuous in sign),
+    twist, the desired motion (NaN without a trajectory), the constraint
+    residual, the internal part of the grasp wrenches (under ``distribution``,
+    default Moore-Penrose) and per agent its joints, commanded and applied
+    torques, grasp wrench and controller internals.
+    """
+
+    def __init__(
+        self,
+        plant: PlantModel,
+        data: PlantData,
+        config: SimulationConfig,
+        trajectory: Trajectory | None,
+        distribution: LoadDistribution | None,
+    ):
+        N = plant.n_agents
+        self.plant, self.data, self.trajectory = plant, data, trajectory
+        self.offsets = [g.p_EO_O for g in plant.grasps]
+        self.distribution = distribution or LoadDistribution.create([1.0] * N, [1.0] * N, self.offsets, "moore_penrose")
+        T = sum(1 for k in range(config.n_steps) if config.logged(k))
+        self.T, self.n = T, 0
+        self.time = np.zeros(T)
+        self.p, self.quat, self.twist = np.zeros((T, 3)), np.zeros((T, 4)), np.zeros((T, 6))
+        self.pd, self.quatd, self.twistd = np.full((T, 3), np.nan), np.full((T, 4), np.nan), np.full((T, 6), np.nan)
+        self.fint, self.res = np.zeros((T, 6 * N)), np.zeros(T)
+        self.agents = [
+            {k: np.zeros((T, a.nv)) for k in ("q", "dq", "tau_cmd", "tau")} | {"wrench": np.zeros((T, 6))}
+            for a in plant.arms
+        ]
+        self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
+
+    def record(self, t: float, q: np.ndarray, v: np.ndarray, step: EngineStep, bank: AgentBank) -> float:
+        """Log the state at ``t`` (s) with the step's grasp wrenches; returns the constraint residual."""
+        plant, k = self.plant, self.n
+        X = object_pose(plant, q)
+        self.time[k] = t
+        self.p[k] = X.translation
+        z = quat_wxyz_from_xyzw(q[plant.object_q][3:7])
+        if k > 0 and z @ self.quat[k - 1] < 0:  # z and -z are one rotation
+            z = -z
+        self.quat[k] = z
+        self.twist[k] = object_twist(plant, q, v)
+        if self.trajectory is not None:
+            ds = self.trajectory.sample(t)
+            self.pd[k], self.quatd[k], self.twistd[k] = ds.p, ds.quat, ds.v
+        pos, rot = constraint_residual(plant, self.data, q)
+        self.res[k] = max(pos, rot)
+        R = X.rotation
+        G = grasp_matrix([R @ p for p in self.offsets])
+        Pi = internal_wrench_projector(G, distribution_matrix(self.distribution, R, self.offsets))
+        self.fint[k] = Pi @ step.wrench_E.reshape(-1)
+        for i, a in enumerate(self.agents):
+            a["q"][k] = q[plant.q_slices[i]]
+            a["dq"][k] = v[plant.v_slices[i]]
+            a["tau_cmd"][k] = bank.tau_cmd[i]
+            a["tau"][k] = bank.tau_applied[i]
+            a["wrench"][k] = step.wrench_E[i]
+            for name, val in bank.internals[i].items():
+                val = np.asarray(val, dtype=float)
+                if name not in self.internals[i]:
+                    self.internals[i][name] = np.full((self.T,) + val.shape, np.nan)
+                self.internals[i][name][k] = val
+        self.n += 1
+        return float(self.res[k])
+
+    def _agent_attrs(self, i: int, limit: np.ndarray) -> dict:
+        arm, g = self.plant.arms[i], self.plant.grasps[i]
+        return {
+            "robot": arm.name,
+            "ee_frame": arm.ee_frame,
+            "base_position": np.array(arm.X_WB.translation),
+            "base_quat_wxyz": quat_from_matrix(arm.X_WB.rotation),
+            "grasp_position": np.array(g.X_EO.translation),
+            "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
+            "torque_limit": np.asarray(limit, dtype=float),
+            "urdf_effort_limit": arm.effort_limit,
+        }
+
+    def finish(
+        self,
+        status: str,
+        events: list[Event],
+        scenario: str,
+        wall_s: float,
+        engine: Engine,
+        config: SimulationConfig,
+        limits: list[np.ndarray],
+    ) -> SimulationResult:
+        """The result over the rows recorded so far (a stopped run keeps what it logged)."""
+        n = self.n
+        agents = [
+            AgentRecord(
+                a["q"][:n],
+                a["dq"][:n],
+                a["tau_cmd"][:n],
+                a["tau"][:n],
+                a["wrench"][:n],
+                {k: v[:n] for k, v in self.internals[i].items()},
+                self._agent_attrs(i, limits[i]),
+            )
+            for i, a in enumerate(self.agents)
+        ]
+        attrs = {
+            "wall_time_s": wall_s,
+            "dt": config.dt,
+            "control_period_s": config.control_every() * config.dt,
+            "scheme": config.scheme,
+            "backend": engine.name,
+            "implementation": "python",
+            "task_coordinates": ",".join(self.plant.arms[0].task.coordinate_names),
+        } | engine.versions
+        return SimulationResult(
+            self.time[:n],
+            self.p[:n],
+            self.quat[:n],
+            self.twist[:n],
+            self.pd[:n],
+            self.quatd[:n],
+            self.twistd[:n],
+            agents,
+            self.fint[:n],
+            self.res[:n],
+            status,
+            events,
+            scenario,
+            attrs,
+        )

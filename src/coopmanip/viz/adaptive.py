@@ -1,0 +1,243 @@
+"""Figures of the adaptive controller: pose and velocity errors, adaptation signals, joint torques.
+
+After the paper's Section "Simulation and Experimental Results" (Figs.
+adapt_sim_errors, adapt_sim_theta_dis_errors, adapt_sim_tau). The error and
+adaptation figure builders are also used by :mod:`coopmanip.viz.experiment`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..io.results import SimulationResult
+from . import style
+from .data import _ADAPTIVE_KEYS, _ctrl, _result_coordinates, _units_label
+from .style import _figure, _inset_late, _legend_right, _lines
+from .torques import _torque_figure
+
+__all__ = ["adaptive_figures", "make_adaptive_figures"]
+
+log = logging.getLogger(__name__)
+
+
+def _check_true_params(tp: Mapping[str, Any] | None, N: int) -> dict[str, Any]:
+    if tp is None:
+        return {}
+    unknown = set(tp) - {"theta_i", "theta_O", "dbar_i", "dbar_O"}
+    if unknown:
+        raise ValueError(f"true_params: unknown keys {sorted(unknown)} (expected theta_i, theta_O, dbar_i, dbar_O)")
+    out = dict(tp)
+    for key in ("theta_i", "dbar_i"):
+        if key in out and out[key] is not None:
+            v = out[key]
+            if np.ndim(v) == 0 and key == "dbar_i":
+                v = [v] * N
+            if len(v) != N:
+                raise ValueError(f"true_params[{key!r}]: one entry per agent ({N}), got {len(v)}")
+            out[key] = [np.asarray(x, dtype=float) for x in v]
+    return out
+
+
+def _error_norm(est: np.ndarray, true) -> np.ndarray:
+    if true is None:
+        return np.linalg.norm(est, axis=1)
+    true = np.asarray(true, dtype=float)
+    if true.ndim == 0:
+        true = np.full(est.shape[1], float(true))
+    if true.shape != est.shape[1:]:
+        raise ValueError(f"true parameter of shape {true.shape} for estimates of width {est.shape[1]}")
+    return np.linalg.norm(est - true[None, :], axis=1)
+
+
+def _adaptive_error_figure(result: SimulationResult, agent: int, planar_view: bool, title: str) -> Figure:
+    c = _ctrl(result, agent, _ADAPTIVE_KEYS)
+    t = np.asarray(result.time, dtype=float)
+    e_p, e_z, e_vf = c["e_p"], c["e_zeta"], c["e_vf"]
+    k = e_vf.shape[1]
+    _, _, vnames, vunits = _result_coordinates(result, k)
+    planar = planar_view and k == 3
+    colors = [f"C{j}" for j in range(10)]
+    panels = []  # (title, ylabel, [(values, kwargs)])
+
+    comps = [0, 2] if planar else [0, 1, 2]
+    panels.append(
+        (
+            "(a) position errors $e_p(t)$",
+            r"$e_p$ [m]",
+            [(e_p[:, j], {"color": colors[n], "label": f"$e_{{p,{'xyz'[j]}}}$"}) for n, j in enumerate(comps)],
+        )
+    )
+    panels.append(
+        (
+            r"(b) quaternion error $e_\varphi(t)$ (scalar part, target 1)",
+            r"$e_\varphi$ [-]",
+            [(e_z[:, 0], {"color": colors[0], "label": r"$e_\varphi$"})],
+        )
+    )
+    if planar:
+        panels.append(
+            (
+                r"(b) quaternion error $e_\varepsilon(t)$ (vector part, target 0)",
+                r"$e_\varepsilon$ [-]",
+                [(e_z[:, 2], {"color": colors[1], "label": r"$e_{\varepsilon,y}$"})],
+            )
+        )
+    else:
+        panels.append(
+            (
+                r"(b) quaternion error $\|e_\varepsilon(t)\|$ (vector part, target 0)",
+                r"$\|e_\varepsilon\|$ [-]",
+                [(np.linalg.norm(e_z[:, 1:], axis=1), {"color": colors[1], "label": r"$\|e_\varepsilon\|$"})],
+            )
+        )
+    panels.append(
+        (
+            "(c) velocity errors $e_{v_f}(t)$",
+            f"$e_{{v_f}}$ [{_units_label(vunits)}]",
+            [
+                (e_vf[:, j], {"color": colors[j % 10], "label": f"$e_{{v_f,{vnames[j]}}}$ [{vunits[j]}]"})
+                for j in range(k)
+            ],
+        )
+    )
+
+    fig, axs = _figure(len(panels), 1, (10, 2.5 * len(panels) + 0.6), title)
+    for ax, (ttl, ylab, ser) in zip(axs[:, 0], panels):
+        for y, kw in ser:
+            _lines(ax, t, y, [kw["label"]], color=kw["color"], lw=1.2)
+        ax.set_title(ttl, fontsize=9)
+        ax.set_ylabel(ylab)
+        ax.set_xlabel("time t [s]")
+        ax.grid(True, alpha=0.3)
+        _legend_right(ax)
+        _inset_late(ax, t, ser)
+    return fig
+
+
+def _adaptation_figure(
+    result: SimulationResult, true_params: Mapping[str, Any] | None, title: str, split_object: bool
+) -> Figure:
+    N = result.n_agents
+    tp = _check_true_params(true_params, N)
+    t = np.asarray(result.time, dtype=float)
+    idx = [i for i in range(N) if all(k in result.agents[i].controller for k in ("theta_hat", "theta_O_hat"))]
+    if not idx:
+        raise ValueError("no agent logged the adaptive estimates theta_hat / theta_O_hat")
+    ctrls = {i: _ctrl(result, i, ("theta_hat", "theta_O_hat")) for i in idx}
+    has_d = any(ctrls[i].get("d_hat", np.zeros((len(t), 0))).shape[1] > 0 for i in idx)
+    panels = (["theta_i", "theta_O"] if split_object else ["theta"]) + (["d"] if has_d else [])
+    fig, axs = _figure(1, len(panels), (6.2 * len(panels), 4.2), title)
+    colors = [f"C{j}" for j in range(10)]
+    truth = "theta_i" in tp or "theta_O" in tp
+
+    def mode(key):
+        return "error" if tp.get(key) is not None else "estimate"
+
+    for p, ax in zip(panels, axs[0]):
+        if p in ("theta", "theta_i"):
+            for i in idx:
+                true = tp["theta_i"][i] if tp.get("theta_i") is not None else None
+                lab = rf"$\|\hat\vartheta_{i} - \vartheta_{i}\|$" if true is not None else rf"$\|\hat\vartheta_{i}\|$"
+                _lines(ax, t, _error_norm(ctrls[i]["theta_hat"], true), [lab], color=colors[i % 10], lw=1.2)
+        if p in ("theta", "theta_O"):
+            for i in idx:
+                true = tp.get("theta_O")
+                lab = (
+                    rf"$\|\hat\vartheta_O - \vartheta_O\|$ (agent {i})"
+                    if true is not None
+                    else rf"$\|\hat\vartheta_O\|$ (agent {i})"
+                )
+                _lines(
+                    ax,
+                    t,
+                    _error_norm(ctrls[i]["theta_O_hat"], true),
+                    [lab],
+                    color=colors[i % 10],
+                    lw=1.0,
+                    ls="--" if p == "theta" else "-",
+                )
+        if p == "d":
+            for i in idx:
+                d_i = ctrls[i].get("d_hat")
+                if d_i is not None and d_i.shape[1] > 0:
+                    true = tp["dbar_i"][i] if tp.get("dbar_i") is not None else None
+                    lab = rf"$\|\hat d_{i} - \bar d_{i}\|$" if true is not None else rf"$\|\hat d_{i}\|$"
+                    _lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2)
+                d_O = ctrls[i].get("d_O_hat")
+                if d_O is not None and d_O.shape[1] > 0:
+                    true = tp.get("dbar_O")
+                    lab = (
+                        rf"$\|\hat d_O - \bar d_O\|$ (agent {i})"
+                        if true is not None
+                        else rf"$\|\hat d_O\|$ (agent {i})"
+                    )
+                    _lines(ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--")
+        what = {
+            "theta": r"$\vartheta_i$, $\vartheta_O$",
+            "theta_i": r"$\vartheta_i$",
+            "theta_O": r"$\vartheta_O$",
+            "d": r"$d_i$, $d_O$",
+        }[p]
+        keys = {
+            "theta": ("theta_i", "theta_O"),
+            "theta_i": ("theta_i",),
+            "theta_O": ("theta_O",),
+            "d": ("dbar_i", "dbar_O"),
+        }[p]
+        modes = {mode(k) for k in keys}
+        kind = (
+            "adaptation error norms"
+            if modes == {"error"}
+            else ("estimate norms (true values not given)" if modes == {"estimate"} else "error / estimate norms")
+        )
+        ax.set_title(f"({'abc'[panels.index(p)]}) {kind}: {what}", fontsize=9)
+        ax.set_xlabel("time t [s]")
+        ax.set_ylabel(r"norm [SI, mixed units]" if p != "d" else "norm [N | N m per regressor unit]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    if not truth:
+        log.debug("adaptation figure without true parameters: plotting the estimates' norms")
+    return fig
+
+
+def make_adaptive_figures(
+    result: SimulationResult, true_params: Mapping[str, Any] | None = None, agent: int = 0, torque: str = "tau_cmd"
+) -> dict[str, Figure]:
+    """Figures of the adaptive controller (paper Figs. adapt_sim_errors, adapt_sim_theta_dis_errors,
+    adapt_sim_tau): ``{"errors", "adaptation", "torques"}``.
+
+    ``true_params`` (optional) holds the true values the estimates are
+    compared with, any key may be left out (its panel then shows the
+    estimates' norms)::
+
+        {"theta_i": [theta_0, ..., theta_{N-1}],   # per agent, the arm's inertial parameters
+         "theta_O": theta_O,                       # the object's 10 parameters
+         "dbar_i":  [dbar_0, ...] or a scalar,     # per agent, the disturbance amplitudes (k or scalar)
+         "dbar_O":  dbar_O or a scalar}
+    """
+    return {
+        "errors": _adaptive_error_figure(
+            result, agent, False, f"Adaptive quaternion control: pose and velocity errors (agent {agent})"
+        ),
+        "adaptation": _adaptation_figure(result, true_params, "Adaptive quaternion control: adaptation", False),
+        "torques": _torque_figure(result, "Adaptive quaternion control: joint torques", torque),
+    }
+
+
+def adaptive_figures(
+    result: SimulationResult,
+    outdir: str | os.PathLike,
+    prefix: str,
+    true_params: Mapping[str, Any] | None = None,
+    agent: int = 0,
+    torque: str = "tau_cmd",
+) -> list[Path]:
+    """Write :func:`make_adaptive_figures` as ``<prefix>_{errors,adaptation,torques}.{png,pdf}``."""
+    return style.save_figures(make_adaptive_figures(result, true_params, agent, torque), outdir, prefix)
