@@ -1,54 +1,147 @@
-"""End-to-end real-time factor of each built-in scenario against its bare physics.
+"""Real-time factors of the compiled core against the Python reference and the bare plant, in one run.
 
-For each scenario: the full closed loop (controllers, disturbances, logging)
-for DURATION simulated seconds, then the same plant alone (zero torque, no
-disturbances, no logging beyond the runner's own) for the same time, in the
-same process, one after the other. Prints wall time per simulated second,
-the real-time factor and the ratio closed-loop / bare physics. Targets (issue 5,
-one core): paper-sim-adaptive at >= 25x real time and within 3x of its bare physics.
+Run: .venv/bin/python benchmarks/realtime.py [--python-seconds S] [--ppc40k] [--skip-scaling]
+(needs `make core`; one process, one thread: OMP/OPENBLAS threads are set to 1 below).
 
-Run: .venv/bin/python benchmarks/realtime.py [DURATION]
+What it prints (issue 9's targets; absolute numbers swing up to 2x with machine load, the
+ratios are measured in the same run):
+
+1. ``paper-sim-adaptive`` (4 UR5, 1 kHz, 40 s): the whole compiled run (target >= 10x real
+   time), and the Python implementation over the first ``--python-seconds`` (default 4 s; the
+   full 40 s takes minutes), compared per simulated second (target: compiled >= 15x faster).
+2. The compiled whole loop against the bare compiled plant of the same scene (zero torque, no
+   disturbances, no logging, the same steps, ``coopmanip_core._core._step_n``): target <= 1.5x.
+3. The per-agent control step inside the loop, (loop - bare plant) / (agents x control
+   instants): this charges the agents with the loop's logging and sensors too, so it is an
+   upper bound (targets: adaptive <= 8 us, PPC <= 3 us on UR5). ``benchmarks/core_laws.py``
+   times the laws alone.
+4. With ``--ppc40k``: ``paper-sim-ppc`` at 40 kHz control (dt = 25 us) for the full 40 s
+   (target: under 3 minutes).
+5. Scaling: 2, 4, 8, 16 UR5 around a flat box (``models.layouts.ring_of_arms``), the adaptive
+   law holding it still, wall time per simulated second (should grow no worse than linearly).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import sys
-import time
+import os
 
-import numpy as np
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from coopmanip.app.build import build_run
-from coopmanip.app.scenario import builtin_scenarios, load_scenario
-from coopmanip.sim.runner import simulate
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import time  # noqa: E402
+
+import coopmanip_core as cc  # noqa: E402
+import numpy as np  # noqa: E402
+
+from coopmanip.app.build import build_run  # noqa: E402
+from coopmanip.app.scenario import load_scenario  # noqa: E402
+from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains  # noqa: E402
+from coopmanip.control.base import AgentContext  # noqa: E402
+from coopmanip.conventions import rpy_from_matrix  # noqa: E402
+from coopmanip.models.grasp import LoadDistribution  # noqa: E402
+from coopmanip.models.layouts import ring_of_arms  # noqa: E402
+from coopmanip.models.trajectory import ConstantPose  # noqa: E402
+from coopmanip.sim.config import SimulationConfig  # noqa: E402
+from coopmanip.sim.plant import build_plant, consistent_state  # noqa: E402
+from coopmanip.sim.runner import simulate  # noqa: E402
 
 
-def zero(n):
-    return lambda t, q, dq: np.zeros(n)
+def timed_run(name: str, implementation: str, duration: float | None = None, **changes):
+    """(wall s, simulated s, result, setup) of a built-in scenario; ``changes`` replace config fields."""
+    scn, text = load_scenario(name)
+    rs = build_run(scn, text)
+    cfg = dataclasses.replace(rs.config, implementation=implementation, **changes)
+    if duration is not None:
+        cfg = dataclasses.replace(cfg, duration=duration)
+    t0 = time.perf_counter()
+    r = simulate(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.trajectory, rs.distribution)
+    wall = time.perf_counter() - t0
+    return wall, float(r.time[-1] + cfg.dt), r, rs, cfg
 
 
-def main(duration: float = 2.0) -> None:
-    print(f"{duration:g} s simulated per scenario; wall time per simulated second (lower is better)")
-    print(f"{'scenario':<24}{'closed loop':>13}{'bare plant':>12}{'x real time':>13}{'loop/plant':>12}  status")
-    for name in builtin_scenarios():
-        scn, text = load_scenario(name)
-        rs = build_run(scn, text)
-        cfg = dataclasses.replace(rs.config, duration=duration)
-        t0 = time.perf_counter()
-        r = simulate(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.trajectory, rs.distribution)
-        loop = (time.perf_counter() - t0) / max(r.time[-1] + cfg.dt, 1e-9)
-        t0 = time.perf_counter()
-        rb = simulate(
-            rs.plant,
-            [zero(a.nv) for a in rs.arms],
-            rs.q0,
-            rs.v0,
-            dataclasses.replace(cfg, failures=[], log_every=max(cfg.log_every, 10)),
-        )
-        bare = (time.perf_counter() - t0) / max(rb.time[-1] + cfg.dt, 1e-9)
-        print(f"{name:<24}{loop:12.3f}s{bare:11.3f}s{1 / loop:13.3f}{loop / bare:12.2f}  {r.status}")
-    print("target paper-sim-adaptive: x real time >= 25 and loop/plant <= 3")
+def bare_plant(rs, cfg, n_steps: int) -> float:
+    """Wall time (s) of ``n_steps`` compiled plant steps at zero torque on the run's scene."""
+    plant = cc.plant_from_python(rs.plant)
+    data = plant.create_data()
+    forcing = cc.forcing_from_python(rs.plant, [], np.zeros(rs.plant.model.nv))
+    t0 = time.perf_counter()
+    cc._core._step_n(plant, data, 0.0, rs.q0, rs.v0, cfg.dt, forcing, n_steps, cfg.scheme, cfg.project)
+    return time.perf_counter() - t0
+
+
+def loop_against_plant(name: str) -> None:
+    wall, sim, r, rs, cfg = timed_run(name, "compiled")
+    n_steps = int(round(sim / cfg.dt))
+    plant = bare_plant(rs, cfg, n_steps)
+    n_ctrl = n_steps // cfg.control_every()
+    per_agent = (wall - plant) / (len(rs.arms) * n_ctrl) * 1e6
+    print(
+        f"  {name}: compiled loop {wall:.2f} s for {sim:.3g} s simulated ({sim / wall:.1f}x real time, "
+        f"{r.status}); bare compiled plant {plant:.2f} s; loop / plant = {wall / plant:.2f}; "
+        f"per-agent step inside the loop <= {per_agent:.1f} us"
+    )
+
+
+def ring_run(n: int, duration: float, implementation: str) -> float:
+    """Wall time per simulated second of ``n`` UR5 holding the ring's box with the adaptive law."""
+    L = ring_of_arms(n)
+    plant = build_plant(L.arms, L.grasps, L.obj)
+    q0, v0 = consistent_state(plant, L.X_WO)
+    offs = [g.p_EO_O for g in L.grasps]
+    dist = LoadDistribution.create([1.0] * n, [1.0] * n, offs)
+    traj = ConstantPose(L.X_WO.translation, rpy_from_matrix(L.X_WO.rotation))
+    gains = AdaptiveGains(k_p=5.0, k_zeta=3.0, K_v=50.0)
+    ctrls = [
+        AdaptiveController(AgentContext(i, a, g, offs, dist, L.obj, trajectory=traj), gains)
+        for i, (a, g) in enumerate(zip(L.arms, L.grasps))
+    ]
+    cfg = SimulationConfig(duration, log_every=10, implementation=implementation)
+    t0 = time.perf_counter()
+    r = simulate(plant, ctrls, q0, v0, cfg, trajectory=traj, distribution=dist)
+    assert r.status == "completed", r.events
+    return (time.perf_counter() - t0) / duration
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--python-seconds", type=float, default=4.0)
+    ap.add_argument("--ppc40k", action="store_true", help="also run paper-sim-ppc at 40 kHz for 40 s (2-3 min)")
+    ap.add_argument("--skip-scaling", action="store_true")
+    args = ap.parse_args()
+
+    print("1. paper-sim-adaptive (4 UR5, 1 kHz control, RK4 at 1 ms)")
+    wall_c, sim_c, r_c, _, _ = timed_run("paper-sim-adaptive", "compiled")
+    wall_p, sim_p, _, _, _ = timed_run("paper-sim-adaptive", "python", duration=args.python_seconds)
+    per_c, per_p = wall_c / sim_c, wall_p / sim_p
+    print(
+        f"  compiled: {wall_c:.2f} s for {sim_c:.3g} s simulated = {1 / per_c:.1f}x real time ({r_c.status}; "
+        "target >= 10x)"
+    )
+    print(f"  python:   {wall_p:.2f} s for {sim_p:.3g} s simulated = {1 / per_p:.2f}x real time")
+    print(f"  compiled / python speed-up per simulated second: {per_p / per_c:.1f}x (target >= 15x)")
+
+    print("2-3. whole compiled loop against the bare compiled plant (zero torque), same scene and steps")
+    for name in ("paper-sim-adaptive", "paper-sim-ppc"):
+        loop_against_plant(name)
+    print("  targets: loop / plant <= 1.5; per-agent step adaptive <= 8 us, PPC <= 3 us")
+
+    if args.ppc40k:
+        print("4. paper-sim-ppc at 40 kHz control (dt = 25 us), full 40 s")
+        wall, sim, r, _, _ = timed_run("paper-sim-ppc", "compiled", dt=25e-6, control_rate=40e3, log_every=400)
+        ev = "; ".join(e.message for e in r.events) or "no events"
+        print(f"  {wall:.1f} s wall for {sim:.3g} s simulated ({r.status}: {ev}); target < 180 s")
+
+    if not args.skip_scaling:
+        print("5. scaling: n UR5 around a box, adaptive law, 1 kHz, wall s per simulated s")
+        print(f"  {'n':>3} {'compiled':>10} {'per arm':>9}")
+        base = None
+        for n in (2, 4, 8, 16):
+            w = ring_run(n, 2.0, "compiled")
+            base = base or w / 2
+            print(f"  {n:>3} {w:10.3f} {w / n:9.4f}   ({w / (base * n):.2f}x linear from n = 2)")
 
 
 if __name__ == "__main__":
-    main(float(sys.argv[1]) if len(sys.argv) > 1 else 2.0)
+    main()

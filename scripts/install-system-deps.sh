@@ -1,13 +1,22 @@
 #!/usr/bin/env bash
-# Install the system (Debian) packages the test suite needs: headless Chromium
-# for the report rendering test, and a font for it. Idempotent: does nothing
-# when everything is already there. Needs root (or sudo) and Debian's apt.
+# Install the system (Debian) packages the project needs: the C++ tool-chain for the
+# compiled core (g++, cmake; GNU time to report the build's time and memory), headless
+# Chromium for the report rendering test, and a font for it. Idempotent: installs
+# nothing when everything is already there. Needs root (or sudo) and Debian's apt.
 set -euo pipefail
 
 say() { echo "install-system-deps: $*"; }
 die() { echo "install-system-deps: ERROR: $*" >&2; exit 1; }
 
 need=()
+for tool in g++:g++ cmake:cmake /usr/bin/time:time; do
+    cmd=${tool%%:*}; pkg=${tool##*:}
+    if command -v "$cmd" >/dev/null 2>&1; then
+        say "$cmd found"
+    else
+        need+=("$pkg")
+    fi
+done
 if command -v chromium >/dev/null 2>&1; then
     say "chromium found at $(command -v chromium)"
 else

@@ -16,7 +16,7 @@ from .arm import ArmModel, load_arm
 from .grasp import Grasp
 from .object import RigidObject, box
 
-__all__ = ["Layout", "four_ur5_box", "two_planar_widowx", "paper_four_ur5"]
+__all__ = ["Layout", "four_ur5_box", "ring_of_arms", "two_planar_widowx", "paper_four_ur5"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +45,29 @@ def four_ur5_box(robot: str = "ur5") -> Layout:
         d = np.hypot(x, y) + 0.45
         p_B = X_WO.rotation @ (d * np.array([np.cos(a), np.sin(a), 0.0])) + X_WO.translation
         p_B[2] = 0.0
+        arms.append(load_arm(robot, pin.SE3(_yaw(a + np.pi + 0.1), p_B)))
+    return Layout(arms, grasps, obj, X_WO)
+
+
+def ring_of_arms(n: int, robot: str = "ur5", radius: float = 0.3) -> Layout:
+    """``n`` arms evenly around a flat square object (side ``2 radius`` m, 0.1 m thick, 0.5 kg per arm)
+    at 0.35 m, each grasping a point of the circle of ``radius`` with its tool z pointing to the centre.
+
+    For scaling studies: the grasp points' centroid is the centre of mass (equal ``m*`` satisfy the
+    centroid condition), and every arm reaches its grasp as in :func:`four_ur5_box` (base 0.45 m
+    further out). With ``radius = 0.3`` the bases stand 2 pi 0.75 / n m apart (0.29 m for 16 UR5).
+    """
+    if n < 2:
+        raise ValueError("ring_of_arms: at least 2 arms")
+    obj = box((2 * radius, 2 * radius, 0.1), 0.5 * n)
+    X_WO = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.35]))
+    R_px = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    arms, grasps = [], []
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        u = np.array([np.cos(a), np.sin(a), 0.0])
+        grasps.append(Grasp.from_object_point(radius * u, _yaw(a) @ R_px))
+        p_B = (radius + 0.45) * u
         arms.append(load_arm(robot, pin.SE3(_yaw(a + np.pi + 0.1), p_B)))
     return Layout(arms, grasps, obj, X_WO)
 

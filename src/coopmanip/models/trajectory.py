@@ -19,6 +19,8 @@ from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, matrix_from_
 
 __all__ = [
     "DesiredState",
+    "DesiredGrid",
+    "sample_grid",
     "Trajectory",
     "ConstantPose",
     "EulerSinusoid",
@@ -54,6 +56,83 @@ class Trajectory(Protocol):
     def sample(self, t: float) -> DesiredState: ...
 
 
+@dataclass(frozen=True)
+class DesiredGrid:
+    """:class:`DesiredState` at many times at once: arrays with one row per time ``t`` (n,).
+
+    ``p`` (n, 3), ``R`` (n, 3, 3), ``quat`` (n, 4, canonical: ``w >= 0``), ``eta``,
+    ``eta_dot`` (n, 3), ``v``, ``a`` (n, 6); the same quantities and frames as one sample.
+    """
+
+    t: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    quat: np.ndarray
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+
+def sample_grid(trajectory: Trajectory, ts: np.ndarray) -> DesiredGrid:
+    """``trajectory.sample(t)`` for every ``t`` in ``ts`` (s), as arrays.
+
+    Uses the trajectory's own vectorized ``sample_many(ts)`` when it has one (the
+    sinusoid and the constant pose: equal to ``sample`` to round-off, ~1e-16; tested),
+    else calls ``sample`` once per time.
+    """
+    ts = np.asarray(ts, dtype=float)
+    many = getattr(trajectory, "sample_many", None)
+    if many is not None:
+        return many(ts)
+    ss = [trajectory.sample(float(t)) for t in ts]
+    return DesiredGrid(
+        ts.copy(),
+        *(
+            np.array([getattr(s, k) for s in ss], dtype=float).reshape((len(ts), *shape))
+            for k, shape in (
+                ("p", (3,)),
+                ("R", (3, 3)),
+                ("quat", (4,)),
+                ("eta", (3,)),
+                ("eta_dot", (3,)),
+                ("v", (6,)),
+                ("a", (6,)),
+            )
+        ),
+    )
+
+
+def _grid(t, p, pd, pdd, eta, etad, etadd) -> DesiredGrid:
+    """:func:`_state` on arrays of rows (the same closed forms, elementwise)."""
+    from scipy.spatial.transform import Rotation
+
+    n = len(t)
+    ph, th, ps = eta[:, 0], eta[:, 1], eta[:, 2]
+    thd, psd = etad[:, 1], etad[:, 2]
+    cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    cph, sph = np.cos(ph), np.sin(ph)
+    T = np.zeros((n, 3, 3))
+    T[:, 0, 0], T[:, 0, 1] = cth * cps, -sps
+    T[:, 1, 0], T[:, 1, 1] = cth * sps, cps
+    T[:, 2, 0], T[:, 2, 2] = -sth, 1.0
+    Td = np.zeros((n, 3, 3))
+    Td[:, 0, 0], Td[:, 0, 1] = -sth * cps * thd - cth * sps * psd, -cps * psd
+    Td[:, 1, 0], Td[:, 1, 1] = -sth * sps * thd + cth * cps * psd, -sps * psd
+    Td[:, 2, 0] = -cth * thd
+    w = np.einsum("nij,nj->ni", T, etad)
+    wd = np.einsum("nij,nj->ni", T, etadd) + np.einsum("nij,nj->ni", Td, etad)
+    R = np.empty((n, 3, 3))  # Rz(psi) Ry(theta) Rx(phi)
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = -sth, cth * sph, cth * cph
+    xyzw = Rotation.from_matrix(R).as_quat()
+    quat = np.concatenate((xyzw[:, 3:], xyzw[:, :3]), axis=1)
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    quat[quat[:, 0] < 0] *= -1.0
+    return DesiredGrid(np.asarray(t, float).copy(), p, R, quat, eta, etad, np.hstack((pd, w)), np.hstack((pdd, wd)))
+
+
 def _state(t, p, pd, pdd, eta, etad, etadd) -> DesiredState:
     T = euler_rate_matrix(eta)
     Td = euler_rate_matrix_dot(eta, etad)
@@ -75,6 +154,11 @@ class ConstantPose:
     def sample(self, t: float) -> DesiredState:
         z = np.zeros(3)
         return _state(t, np.asarray(self.p, float), z, z, np.asarray(self.eta, float), z, z)
+
+    def sample_many(self, ts: np.ndarray) -> DesiredGrid:
+        n, z = len(ts), np.zeros((len(ts), 3))
+        rep = lambda x: np.tile(np.asarray(x, float), (n, 1))  # noqa: E731
+        return _grid(ts, rep(self.p), z, z.copy(), rep(self.eta), z.copy(), z.copy())
 
 
 @dataclass(frozen=True)
@@ -100,6 +184,13 @@ class EulerSinusoid:
         xd = A * w * c
         xdd = -A * w * w * s
         return _state(t, x[:3], xd[:3], xdd[:3], x[3:], xd[3:], xdd[3:])
+
+    def sample_many(self, ts: np.ndarray) -> DesiredGrid:
+        o, A, w, ph = (np.asarray(x, float) for x in (self.offset, self.amplitude, self.omega, self.phase))
+        arg = np.asarray(ts, float)[:, None] * w + ph
+        s, c = np.sin(arg), np.cos(arg)
+        x, xd, xdd = o + A * s, A * w * c, -A * w * w * s
+        return _grid(ts, x[:, :3], xd[:, :3], xdd[:, :3], x[:, 3:], xd[:, 3:], xdd[:, 3:])
 
 
 def paper_simulation_trajectory(pitch_amplitude: float) -> EulerSinusoid:

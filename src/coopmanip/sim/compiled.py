@@ -4,18 +4,55 @@ The Python code of :mod:`coopmanip.sim` is the reference; ``coopmanip_core``
 (built from ``core/`` by ``make core``) runs the same plant, laws and loop
 and is tested against it (``tests/core``). This module finds it and hands a
 run over to it.
+
+What the C++ loop gets from here, computed once in Python:
+
+* the plant (``coopmanip_core.plant_from_python``: the same Pinocchio model),
+  one compiled law per agent (``coopmanip_core.agents.compile_controller``:
+  the controller's own fields, with the desired trajectory tabulated on the
+  control grid) and the paper's disturbances (frequencies and phases);
+* the sensor noise, drawn here chunk by chunk from the ``Sensors`` generator
+  (``SensorModel.seed``) in its order: per control instant, per working agent,
+  ``q`` then ``dq``;
+* the distribution matrix of the logged internal wrench at ``R = I``
+  (``G_M^+(R) = blkdiag(diag(R, R)) G_M^+(I) diag(R, R)^T``, exact for
+  Moore-Penrose, equal shares, and Erhart-Hirche with isotropic ``J*``).
+
+Runs it cannot do are refused with an :class:`~coopmanip.errors.InputError`
+naming the fix (``implementation = "python"``): controllers other than the
+four coopmanip laws (plain functions, user classes), disturbances other
+than the paper's, the MuJoCo backend, anisotropic ``J*``. Unlike the
+Python loop, the Python controller objects are left in their initial state
+(the C++ laws carry the run's state).
 """
 
 from __future__ import annotations
 
 import functools
+import logging
+import math
+import time as _time
+from collections.abc import Callable, Sequence
 
+import numpy as np
+
+from ..conventions import quat_from_matrix
 from ..errors import InputError
+from ..io.results import AgentRecord, Event, SimulationResult
+from ..models.grasp import LoadDistribution, distribution_matrix
+from ..models.trajectory import sample_grid
+from .agents import torque_limits
+from .config import AgentFailure, SimulationConfig
 
-__all__ = ["available", "simulate_compiled", "MISSING_HINT"]
+__all__ = ["available", "build_loop", "simulate_compiled", "MISSING_HINT"]
 
 #: What to do when the compiled core is missing.
 MISSING_HINT = "install the compiled core with `make core` (C++ compiler and PyPI needed)"
+
+#: The Python loop's event logger (sim/events.py): the compiled loop reports there too.
+_events_log = logging.getLogger("coopmanip.sim.events")
+
+_FIX = 'use implementation = "python"'
 
 
 @functools.cache
@@ -30,11 +67,297 @@ def available() -> tuple[bool, str]:
     return True, getattr(coopmanip_core, "__version__", "")
 
 
-def simulate_compiled(
-    plant, controllers, q0, v0, config, disturbances=(), trajectory=None, distribution=None, scenario="", progress=None
-):
-    """:func:`~coopmanip.sim.runner.simulate` in the compiled core (same arguments, same result)."""
+# --- what the compiled loop can run ----------------------------------------------------
+
+
+def _compile_laws(controllers: Sequence, config: SimulationConfig) -> list:
+    """The compiled controllers (``coopmanip_core.agents.CompiledController``), or InputError."""
+    from coopmanip_core import agents as ca
+
+    from ..control.adaptive import AdaptiveController
+    from ..control.computed_torque import ComputedTorque
+    from ..control.gravity import GravityCompensation
+    from ..control.ppc import PPCController
+
+    known = (AdaptiveController, PPCController, ComputedTorque, GravityCompensation, ca.CompiledController)
+    period = config.control_every() * config.dt
+    t_end = max(config.n_steps - 1, 0) * config.dt  # the last control instant is at most here
+    out = []
+    for i, c in enumerate(controllers):
+        if not isinstance(c, known):
+            raise InputError(
+                f'implementation "compiled": agent {i}\'s controller ({type(c).__name__}) has no compiled form '
+                "(the compiled loop runs AdaptiveController, PPCController, ComputedTorque and "
+                f"GravityCompensation); {_FIX}"
+            )
+        try:
+            out.append(ca.compile_controller(c, period, t_end))
+        except NotImplementedError as e:  # a user delta function, anisotropic J*
+            raise InputError(f'implementation "compiled": {e}; {_FIX}') from None
+    return out
+
+
+def _forcing(plant, disturbances: Sequence):
+    """The paper's disturbances as a ``coopmanip_core.Forcing``, or InputError."""
+    import coopmanip_core as cc
+
+    from .disturbances import PaperAgentDisturbance, PaperObjectDisturbance
+
+    for d in disturbances:
+        if not isinstance(d, (PaperAgentDisturbance, PaperObjectDisturbance)):
+            raise InputError(
+                f'implementation "compiled": disturbance {type(d).__name__} has no compiled form (only the '
+                f"paper's PaperAgentDisturbance and PaperObjectDisturbance have); {_FIX}"
+            )
+    return cc.forcing_from_python(plant, disturbances)
+
+
+def _distribution0(plant, distribution: LoadDistribution | None) -> np.ndarray:
+    """``G_M^+`` at ``R = I`` (6N x 6) of the logged internal wrench (the Recorder's default:
+    Moore-Penrose), refusing Erhart-Hirche with anisotropic ``J*`` (not rotation-covariant)."""
+    offsets = [g.p_EO_O for g in plant.grasps]
+    N = plant.n_agents
+    dist = distribution or LoadDistribution.create([1.0] * N, [1.0] * N, offsets, "moore_penrose")
+    if dist.method == "erhart_hirche" and not all(np.allclose(J, J[0, 0] * np.eye(3)) for J in dist.J_star):
+        raise InputError(
+            'implementation "compiled": the logged internal wrench needs isotropic J* (J*_i = j_i I3) for '
+            f"the Erhart-Hirche distribution; give scalar J_star values or {_FIX}"
+        )
+    return np.asarray(distribution_matrix(dist, np.eye(3), offsets), dtype=float)
+
+
+# --- sensor noise ------------------------------------------------------------------------
+
+
+class _SensorNoise:
+    """The noise of :class:`~coopmanip.sim.sensors.Sensors`, drawn ahead for the control
+    instants of each chunk: the same generator, the same order (per control instant, per
+    working agent in order, ``q`` then ``dq``), the same values (``normal(0, s)`` is
+    ``s * standard_normal()``, draw by draw)."""
+
+    def __init__(self, config: SimulationConfig, plant, failures: Sequence[AgentFailure], width: int, offsets):
+        s = config.sensor
+        self.sq, self.sdq = float(s.noise_q_std), float(s.noise_dq_std)
+        self.on = self.sq > 0 or self.sdq > 0
+        self.rng = np.random.default_rng(s.seed)
+        self.every, self.dt, self.width, self.offsets = config.control_every(), config.dt, width, list(offsets)
+        self.sizes = [(a.nq, a.nv) for a in plant.arms]
+        # The first control instant at which each agent no longer reads (AgentBank.failures_due:
+        # failed at step k once a failure's time <= k dt + 1e-12), or None.
+        self.off_from: list[int | None] = [None] * plant.n_agents
+        for f in failures:
+            if math.isnan(f.time) or f.time == math.inf:
+                break  # never due, and it holds the queue (AgentBank.pending) behind it
+            c = self._first_instant(f.time)
+            cur = self.off_from[f.agent]
+            self.off_from[f.agent] = c if cur is None else min(cur, c)
+        self.next = 0  # the first control instant not drawn yet
+
+    def _failed_at(self, time: float, c: int) -> bool:
+        return time <= (c * self.every) * self.dt + 1e-12
+
+    def _first_instant(self, time: float) -> int:
+        if time == -math.inf:
+            return 0
+        T = self.every * self.dt
+        c = max(0, int(math.floor((time - 1e-12) / T)) - 2)
+        while not self._failed_at(time, c):
+            c += 1
+        return c
+
+    def _working(self, c: int) -> list[int]:
+        return [i for i, o in enumerate(self.off_from) if o is None or c < o]
+
+    def provide(self, loop, k0: int, n: int) -> None:
+        """Hand the loop the noise of the control instants among steps ``k0 .. k0 + n - 1``."""
+        if not self.on or n <= 0:
+            return
+        c0, c1 = -(-k0 // self.every), (k0 + n - 1) // self.every  # instants c0..c1
+        if c1 < c0:
+            return
+        if c0 != self.next:
+            raise RuntimeError(f"sensor noise drawn out of order (instant {c0}, expected {self.next})")
+        rows = np.zeros((c1 - c0 + 1, self.width))
+        bounds = sorted({c0, c1 + 1} | {o for o in self.off_from if o is not None and c0 < o <= c1})
+        for a, b in zip(bounds[:-1], bounds[1:]):  # instants a..b-1 share one set of working agents
+            W = self._working(a)
+            per = sum(nq * (self.sq > 0) + nv * (self.sdq > 0) for nq, nv in (self.sizes[i] for i in W))
+            if per == 0:
+                continue
+            z = self.rng.standard_normal((b - a) * per).reshape(b - a, per)
+            p = 0
+            for i in W:
+                nq, nv, off = *self.sizes[i], self.offsets[i]
+                if self.sq > 0:
+                    rows[a - c0 : b - c0, off : off + nq] = self.sq * z[:, p : p + nq]
+                    p += nq
+                if self.sdq > 0:
+                    rows[a - c0 : b - c0, off + nq : off + nq + nv] = self.sdq * z[:, p : p + nv]
+                    p += nv
+        loop.set_noise(c0, rows)
+        self.next = c1 + 1
+
+
+# --- the run -------------------------------------------------------------------------------
+
+
+def _report(e: Event) -> None:
+    """Log an event as :class:`~coopmanip.sim.events.EventLog` does."""
+    if e.kind in ("agent_failure", "constraint_drift"):
+        _events_log.warning(e.message)
+    elif e.kind == "non_finite":
+        _events_log.error(e.message)
+    else:
+        _events_log.error("run stopped: %s", e.message)
+
+
+def _agent_attrs(plant, i: int, limit: np.ndarray) -> dict:
+    """The per-agent attributes of :meth:`~coopmanip.sim.recorder.Recorder.finish`."""
+    arm, g = plant.arms[i], plant.grasps[i]
+    return {
+        "robot": arm.name,
+        "ee_frame": arm.ee_frame,
+        "base_position": np.array(arm.X_WB.translation),
+        "base_quat_wxyz": quat_from_matrix(arm.X_WB.rotation),
+        "grasp_position": np.array(g.X_EO.translation),
+        "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
+        "torque_limit": np.asarray(limit, dtype=float),
+        "urdf_effort_limit": arm.effort_limit,
+    }
+
+
+def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbances=(), distribution=None):
+    """``(loop, noise, limits)``: the ``coopmanip_core.Loop`` of a run, the provider of its
+    sensor noise (``noise.provide(loop, k, n)`` before ``loop.run(n)`` from step ``k``) and the
+    per-agent torque limits; refuses what the compiled loop cannot run (:class:`InputError`)."""
     ok, why = available()
     if not ok:
         raise InputError(f'implementation "compiled": {why}; {MISSING_HINT}, or use implementation = "python"')
-    raise InputError('implementation "compiled": the compiled loop is not in this build yet')
+    if config.backend != "pinocchio":
+        raise InputError(
+            f'implementation "compiled" runs the Pinocchio plant only, not backend "{config.backend}"; '
+            f'use backend = "pinocchio" or {_FIX}'
+        )
+    config.validate(plant)
+    N = plant.n_agents
+    if len(controllers) != N:
+        raise ValueError(f"simulate: {len(controllers)} controllers for {N} agents")
+    import coopmanip_core as cc
+    from coopmanip_core import _laws
+
+    compiled = _compile_laws(controllers, config)
+    forcing = _forcing(plant, disturbances)
+    D0 = _distribution0(plant, distribution)
+    limits = torque_limits(plant, config)
+    failures = sorted(config.failures, key=lambda f: f.time)  # AgentBank.pending
+    s = config.sensor
+    loop = cc.Loop(
+        cc.plant_from_python(plant),
+        [c.law for c in compiled],
+        np.array(q0, dtype=float),
+        np.array(v0, dtype=float),
+        dt=config.dt,
+        control_every=config.control_every(),
+        n_steps=config.n_steps,
+        torque_limits=limits,
+        distribution0=D0,
+        scheme=config.scheme,
+        project=config.project,
+        saturate=config.saturate,
+        log_every=config.log_every,
+        log_dense_until=config.log_dense_until,
+        drift_tolerance=config.drift_tolerance,
+        failures=[(f.time, f.agent, f.mode) for f in failures],
+        disturbances=forcing,
+        noise_q=s.noise_q_std > 0,
+        noise_dq=s.noise_dq_std > 0,
+        encoder_resolution=s.encoder_resolution,
+        delay_samples=s.delay_samples,
+    )
+    for i, (c, layout) in enumerate(zip(compiled, loop.output_layouts)):
+        ref = [tuple(e) for e in _laws.output_layout(c.data)[1:]]  # after tau
+        if ref != layout:
+            raise RuntimeError(f"coopmanip_core: agent {i}: the loop logs internals {layout}, the law has {ref}")
+    return loop, _SensorNoise(config, plant, failures, loop.noise_width, loop.noise_offset), limits
+
+
+def simulate_compiled(
+    plant,
+    controllers,
+    q0,
+    v0,
+    config: SimulationConfig,
+    disturbances=(),
+    trajectory=None,
+    distribution: LoadDistribution | None = None,
+    scenario: str = "",
+    progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """:func:`~coopmanip.sim.runner.simulate` in the compiled core (same arguments, same result,
+    ``attrs["implementation"] = "compiled"``)."""
+    loop, noise, limits = build_loop(plant, controllers, q0, v0, config, disturbances, distribution)
+    n_steps = config.n_steps
+
+    # Chunks: progress every 100 steps as the Python loop; else ~0.1 s of run between
+    # returns to Python (Ctrl-C is seen there).
+    chunk = 100 if progress is not None else 1000
+    reported = 0
+    wall0 = _time.perf_counter()
+    while not loop.ended:
+        n = max(1, min(chunk, n_steps - loop.k))
+        noise.provide(loop, loop.k, n)
+        loop.run(n)
+        evs = loop.events
+        for e in evs[reported:]:
+            _report(_event(e))
+        reported = len(evs)
+        if progress is not None and not loop.ended:
+            progress(loop.k / n_steps)
+    wall = _time.perf_counter() - wall0
+    if progress is not None:
+        progress(1.0)
+    return _result(plant, loop, config, trajectory, scenario, wall, limits)
+
+
+def _event(e) -> Event:
+    return Event(e.time, e.kind, e.message, e.agent, e.value, e.quantity)
+
+
+def _result(plant, loop, config: SimulationConfig, trajectory, scenario: str, wall: float, limits) -> SimulationResult:
+    """The :class:`SimulationResult` of :meth:`Recorder.finish` from the loop's logs."""
+    L = loop.logs()
+    t = L["time"]
+    T = len(t)
+    pd, quatd, twistd = np.full((T, 3), np.nan), np.full((T, 4), np.nan), np.full((T, 6), np.nan)
+    if trajectory is not None and T:
+        g = sample_grid(trajectory, t)
+        pd, quatd, twistd = g.p, g.quat, g.v
+    agents = [
+        AgentRecord(a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], _agent_attrs(plant, i, lim))
+        for i, (a, lim) in enumerate(zip(L["agents"], limits))
+    ]
+    attrs = {
+        "wall_time_s": wall,
+        "dt": config.dt,
+        "control_period_s": config.control_every() * config.dt,
+        "scheme": config.scheme,
+        "backend": "pinocchio",
+        "implementation": "compiled",
+        "task_coordinates": ",".join(plant.arms[0].task.coordinate_names),
+    }
+    return SimulationResult(
+        t,
+        L["position"],
+        L["quat_wxyz"],
+        L["twist"],
+        pd,
+        quatd,
+        twistd,
+        agents,
+        L["internal_wrench"],
+        L["constraint_residual"],
+        loop.status,
+        [_event(e) for e in loop.events],
+        scenario,
+        attrs,
+    )

@@ -1,0 +1,23 @@
+// Fixed-step integration of the plant on its configuration manifold
+// (mirror of coopmanip/sim/integrate.py: step).
+#pragma once
+
+#include "coopmanip/disturbances.hpp"
+
+namespace coopmanip
+{
+  enum class Scheme
+  {
+    RK4,              ///< classical Runge-Kutta in the tangent space at q (q (+) dq by integrate)
+    SemiImplicitEuler ///< v+ = v + h a(q, v), q+ = q (+) h v+
+  };
+
+  /// Advance (q, v) from time t by h seconds under `forcing`: the result is in
+  /// data.q_next, data.v_next, and data.acc holds the dynamics at the start of the step
+  /// (grasp wrenches from the first stage). Projects onto the constraints afterwards
+  /// unless `project` is false. Throws NonFiniteStateError on a non-finite state.
+  /// `q`, `v` must not alias data.q_next, data.v_next. No heap allocation.
+  void step(const PlantModel & plant, PlantData & data, double t, const VectorXd & q,
+            const VectorXd & v, double h, const Forcing & forcing, Scheme scheme = Scheme::RK4,
+            bool project = true);
+} // namespace coopmanip

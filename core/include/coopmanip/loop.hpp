@@ -1,0 +1,208 @@
+// The whole sampled-data loop in C++ (mirror of coopmanip/sim/runner.py: simulate, with
+// sim/agents.py AgentBank, sim/sensors.py Sensors, sim/recorder.py Recorder and
+// sim/events.py EventLog, on the Pinocchio engine).
+//
+// Pinocchio's habits: an immutable LoopModel (the plant, the agents' laws, the run's
+// settings) and a LoopData (the state, the laws' state, the held torques, the sensor
+// delay buffers, the preallocated logs and the events), created once; then
+// run(model, data, n) advances at most n integration steps and returns whether the run
+// has ended, so that a caller can run it in chunks. No heap allocation per step once the
+// data exist (event messages, a release's new active set and what Pinocchio 4.1's
+// constraintDynamics allocates internally excepted).
+//
+// Per integration step k (t = k dt), exactly as the Python loop:
+//   1. failures due (time <= t + 1e-12, in time order): the agent commands zero torque from
+//      now on; `release` also removes its grasp constraint; an `agent_failure` event;
+//   2. every `control_every` steps, every working agent in order reads its sensors (noise,
+//      encoder rounding, 0 or 1 sample delay), is initialized at k = 0 with that reading,
+//      computes its command (a stop ends the run: `controller_stop` or
+//      `singular_configuration`; a non-finite command is a `controller_stop` on "tau_cmd"),
+//      which is saturated per joint (unless `saturate` is false) and held;
+//   3. one plant step (RK4 or semi-implicit Euler, projection), the paper's disturbances
+//      evaluated at every stage; a non-finite state ends the run (`non_finite`);
+//   4. on logged steps, the state at t with the step's grasp wrenches is recorded; the first
+//      constraint residual above the drift tolerance is a `constraint_drift` event.
+//
+// Random and offline inputs come from Python: the sensor noise (set_noise, drawn there from
+// the Sensors generator in its order), the desired trajectory (the laws' tables), the
+// disturbances' frequencies and phases, the distribution matrix G_M^+ at R = I.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "coopmanip/integrate.hpp"
+#include "coopmanip/control/laws.hpp"
+
+namespace coopmanip
+{
+  /// One agent's law: the four laws of coopmanip.control.
+  typedef std::variant<
+    control::AdaptiveController,
+    control::PPCController,
+    control::ComputedTorque,
+    control::GravityCompensation>
+    AgentLaw;
+
+  /// The law's state and scratch (monostate only before construction).
+  typedef std::variant<
+    std::monostate,
+    control::AdaptiveControllerData,
+    control::PPCControllerData,
+    control::ComputedTorqueData,
+    control::GravityCompensationData>
+    AgentLawData;
+
+  /// Row-major (T, n) logs: numpy's layout.
+  typedef Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RowMatrixXd;
+
+  enum class FailureMode
+  {
+    Limp,    ///< zero torque, still grasping
+    Release  ///< zero torque and the grasp constraint removed
+  };
+
+  /// AgentFailure: agent `agent` fails at `time` (s).
+  struct LoopFailure
+  {
+    double time;
+    int agent;
+    FailureMode mode;
+  };
+
+  /// SensorModel without the generator: the noise itself is drawn in Python.
+  struct LoopSensors
+  {
+    bool noise_q = false;            ///< noise_q_std > 0: q gets the provided noise
+    bool noise_dq = false;           ///< noise_dq_std > 0: dq gets the provided noise
+    double encoder_resolution = 0.0; ///< rad, 0 = ideal
+    int delay_samples = 0;           ///< 0 or 1
+  };
+
+  /// The run's settings (SimulationConfig, resolved).
+  struct LoopSettings
+  {
+    double dt = 1e-3;
+    int control_every = 1;
+    long n_steps = 0;
+    Scheme scheme = Scheme::RK4;
+    bool project = true;
+    bool saturate = true;
+    std::vector<VectorXd> torque_limits;  ///< one per agent (arm nv), N m
+    int log_every = 1;
+    double log_dense_until = 0.0;
+    double drift_tolerance = 1e-6;
+    std::vector<LoopFailure> failures;    ///< in time order (a stable sort of the config's)
+    LoopSensors sensors;
+  };
+
+  /// Immutable description of one run (Python: the arguments of simulate).
+  struct LoopModel
+  {
+    PlantModel plant;
+    std::vector<AgentLaw> agents;  ///< one per plant agent, in order
+    Forcing disturbances;          ///< the paper's disturbances (tau_held unused)
+    MatrixXd distribution0;        ///< G_M^+ at R = I (6N x 6): the logged internal wrench
+    LoopSettings settings;
+
+    // Derived.
+    long n_logged;                       ///< rows of the logs (SimulationConfig.logged)
+    std::vector<int> noise_offset;       ///< agent i's q noise at columns [off, off+nq), dq after
+    int noise_width;                     ///< sum of nq + nv
+
+    /// Checks sizes and agents (std::invalid_argument).
+    LoopModel(PlantModel plant, std::vector<AgentLaw> agents, Forcing disturbances,
+              MatrixXd distribution0, LoopSettings settings);
+
+    int nAgents() const { return plant.nAgents(); }
+    bool logged(long k) const;
+  };
+
+  /// One reported event (Python: coopmanip.io.results.Event).
+  struct LoopEvent
+  {
+    double time;
+    std::string kind;
+    std::string message;
+    int agent = -1;
+    bool has_value = false;  ///< Python value None when false
+    double value = 0.0;
+    std::string quantity;
+  };
+
+  enum class LoopStatus
+  {
+    Running,
+    Completed,
+    Stopped,
+    Diverged
+  };
+
+  const char * loopStatusName(LoopStatus s);
+
+  /// One agent's side of the loop (AgentBank and Sensors, per agent).
+  struct LoopAgent
+  {
+    AgentLawData law_data;
+    bool failed = false;
+    VectorXd qm, dqm;            ///< the reading handed to the law
+    VectorXd prev_q, prev_dq;    ///< delay buffer (delay_samples = 1)
+    bool has_prev = false;
+    VectorXd tau_cmd, tau;       ///< commanded, applied (held)
+    VectorXd internals;          ///< the law's outputs of its last step (output layout)
+    bool has_internals = false;
+  };
+
+  /// The logs, preallocated for n_logged rows; `rows` filled so far.
+  struct LoopLogs
+  {
+    long rows = 0;
+    VectorXd time, residual;
+    RowMatrixXd position, quat_wxyz, twist, internal_wrench;
+    std::vector<RowMatrixXd> q, dq, tau_cmd, tau, wrench, internals;
+    /// Per agent: some logged row has its internals (Python: the recorder has the names).
+    std::vector<bool> internals_logged;
+  };
+
+  /// State of one run; not copyable (PlantData is not).
+  struct LoopData
+  {
+    LoopData(const LoopModel & model, const VectorXd & q0, const VectorXd & v0);
+    LoopData(const LoopData &) = delete;
+    LoopData & operator=(const LoopData &) = delete;
+
+    long k = 0;                        ///< next integration step
+    LoopStatus status = LoopStatus::Running;
+    VectorXd q, v;                     ///< plant state at t = k dt
+    PlantData plant_data;
+    Forcing forcing;                   ///< tau_held: the applied torques
+    std::vector<std::unique_ptr<LoopAgent>> agents;
+    std::size_t next_failure = 0;
+    std::vector<bool> active;          ///< grasps still acting
+    RowMatrixXd noise;                 ///< sensor noise rows for control instants noise_first...
+    long noise_first = 0;
+    LoopLogs logs;
+    std::vector<LoopEvent> events;
+    bool drifting = false;
+    /// Per agent: [(name, size)] of its law's outputs after tau (the Python
+    /// ControlOutput.internals, in the order of coopmanip_core._laws.output_layout).
+    std::vector<std::vector<std::pair<std::string, int>>> output_layouts;
+    // scratch of the recorder
+    VectorXd u0;
+
+    bool ended() const { return status != LoopStatus::Running; }
+  };
+
+  /// Advance at most `n_steps` integration steps; true when the run has ended (completed,
+  /// stopped or diverged; see data.status and data.events). Throws std::out_of_range when
+  /// sensor noise is needed for a control instant set_noise did not provide (or a law's t is
+  /// off its table); after an exception the data is not meant to be run further.
+  bool run(const LoopModel & model, LoopData & data, long n_steps);
+
+  /// Sensor noise for the control instants first, first + 1, ... (rows, model.noise_width
+  /// columns: agent i's q noise at noise_offset[i], its dq noise after it); replaces the
+  /// previous rows. Allocates (once per call, not per step).
+  void setNoise(const LoopModel & model, LoopData & data, long first, const RowMatrixXd & rows);
+} // namespace coopmanip

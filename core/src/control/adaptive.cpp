@@ -1,0 +1,271 @@
+// Mirror of coopmanip/control/adaptive.py (see include/coopmanip/control/adaptive.hpp).
+#include "coopmanip/control/adaptive.hpp"
+
+#include <cmath>
+
+namespace coopmanip
+{
+  namespace control
+  {
+    AdaptiveController::AdaptiveController(AgentContext ctx_, AdaptiveGains gains_, VectorXd theta_i0_,
+                                           const Eigen::Matrix<double, 10, 1> & theta_O0_)
+    : ctx(std::move(ctx_))
+    , gains(std::move(gains_))
+    , theta_i0(std::move(theta_i0_))
+    , theta_O0(theta_O0_)
+    {
+      const ArmModel & arm = ctx.arm;
+      const int k = arm.task.dim();
+      if (arm.isRedundant())
+        throw std::invalid_argument(format(
+          "agent %d (%s, %d joints for a %d-D task): the adaptive law assumes square Jacobians J_i; use the "
+          "PPC or computed-torque controller for redundant arms",
+          ctx.index, arm.name.c_str(), arm.nv(), k));
+      if (!ctx.desired)
+        throw std::invalid_argument(
+          format("agent %d: the adaptive controller needs a desired trajectory", ctx.index));
+      if (theta_i0.size() != arm.nparams())
+        throw std::invalid_argument(format(
+          "agent %d: theta_i0 has %ld entries, the arm has %d parameters", ctx.index, long(theta_i0.size()),
+          arm.nparams()));
+      if (gains.K_v.size() != k)
+        throw std::invalid_argument(format("agent %d: K_v needs %d entries (one per task coordinate)", ctx.index, k));
+      if (gains.has_projection
+          && (gains.lo_i.size() != arm.nparams() || gains.hi_i.size() != arm.nparams() || gains.lo_O.size() != 10
+              || gains.hi_O.size() != 10))
+        throw std::invalid_argument(format(
+          "agent %d: projection boxes need %d (theta_i) and 10 (theta_O) bounds", ctx.index, arm.nparams()));
+    }
+
+    AdaptiveControllerData AdaptiveController::createData() const
+    {
+      return AdaptiveControllerData(*this);
+    }
+
+    AdaptiveControllerData::AdaptiveControllerData(const AdaptiveController & c)
+    : obs(c.ctx)
+    , regressor(c.ctx.arm)
+    {
+      const int k = c.ctx.dim(), n = c.ctx.arm.nv(), p = c.ctx.arm.nparams();
+      const int kd = c.gains.has_delta ? k : 0;
+      theta_i = c.theta_i0;
+      theta_O = c.theta_O0;
+      d_i = VectorXd::Zero(kd);
+      d_O = VectorXd::Zero(kd);
+      dtheta_i = VectorXd::Zero(p);
+      dtheta_O.setZero();
+      dd_i = VectorXd::Zero(kd);
+      dd_O = VectorXd::Zero(kd);
+      tau = VectorXd::Zero(n);
+      e_p.setZero();
+      e_zeta.setZero();
+      e_vf = VectorXd::Zero(k);
+      u = VectorXd::Zero(k);
+      theta_hat = VectorXd::Zero(p);
+      theta_O_hat.setZero();
+      d_hat = VectorXd::Zero(kd);
+      d_O_hat = VectorXd::Zero(kd);
+      e6.setZero();
+      v_f.setZero();
+      vd_f.setZero();
+      tmp6.setZero();
+      v_ri = VectorXd::Zero(k);
+      a_ri = VectorXd::Zero(k);
+      bracket = VectorXd::Zero(k);
+      w = VectorXd::Zero(k);
+      delta_i = VectorXd::Zero(kd);
+      delta_O = VectorXd::Zero(kd);
+      tmp_k = VectorXd::Zero(k);
+      tmp_k2 = VectorXd::Zero(k);
+      Ytheta = VectorXd::Zero(n);
+      Jiw = VectorXd::Zero(n);
+      tmp6b.setZero();
+      Y_O6.setZero();
+      Y_O = MatrixXd::Zero(k, 10);
+      J_M = MatrixXd::Zero(k, k);
+      J_Oi = MatrixXd::Zero(k, k);
+      Jt = MatrixXd::Zero(k, n);
+      initialize(c, *this, 0.0, VectorXd::Zero(c.ctx.arm.nq()), VectorXd::Zero(n));
+    }
+
+    bool initialize(const AdaptiveController & c, AdaptiveControllerData & d, double /*t0*/,
+                    const Eigen::Ref<const VectorXd> & /*q0*/, const Eigen::Ref<const VectorXd> & /*dq0*/)
+    {
+      d.theta_i = c.theta_i0;
+      d.theta_O = c.theta_O0;
+      d.d_i.setZero();
+      d.d_O.setZero();
+      d.zO.reset();
+      d.zd.reset();
+      d.has_pending = false;
+      d.stop.clear();
+      return true;
+    }
+
+    namespace
+    {
+      /// AdaptiveController._integrate: x(t_k+1) = x(t_k) + (t_k+1 - t_k) xdot(t_k), then
+      /// the optional boxes (np.clip = min(max(x, lo), hi)).
+      void integrate(const AdaptiveController & c, AdaptiveControllerData & d, double t)
+      {
+        if (!d.has_pending)
+          return;
+        const double h = t - d.pending_t;
+        d.theta_i += h * d.dtheta_i;
+        d.theta_O += h * d.dtheta_O;
+        d.d_i += h * d.dd_i;
+        d.d_O += h * d.dd_O;
+        const AdaptiveGains & g = c.gains;
+        if (g.has_projection)
+        {
+          d.theta_i = d.theta_i.cwiseMax(g.lo_i).cwiseMin(g.hi_i);
+          d.theta_O = d.theta_O.cwiseMax(g.lo_O).cwiseMin(g.hi_O);
+        }
+      }
+    } // namespace
+
+    bool step(const AdaptiveController & c, AdaptiveControllerData & d, double t,
+              const Eigen::Ref<const VectorXd> & q, const Eigen::Ref<const VectorXd> & dq)
+    {
+      const AgentContext & ctx = c.ctx;
+      const ArmModel & arm = ctx.arm;
+      const TaskSpace & P = arm.task;
+      const AdaptiveGains & g = c.gains;
+      const int k = P.dim();
+      d.stop.clear();
+      // Python integrates first, then observes; the observation does not depend on the
+      // estimates, and observing first leaves the state untouched when t is refused.
+      AgentObservation & o = d.obs;
+      observe(ctx, o, t, q, dq);
+      integrate(c, d, t);
+      const DesiredState & ds = *o.desired;
+      const Matrix3d & R = o.X_WO.rotation();
+      const Vector3d & p_O = o.X_WO.translation();
+
+      // quaternion tracks
+      const Vector4d & z_d = d.zd.update(ds.quat);
+      const Vector4d zO_new = quatFromMatrix(R);
+      const Vector4d & z_O = (!d.zO.set && g.quaternion_sign == QuaternionSign::Nearest)
+                               ? d.zO.update(zO_new, &z_d)
+                               : d.zO.update(zO_new);
+
+      // reference_velocity: (e6, v_f, vdot_f, e_zeta)
+      d.e_zeta = quaternionError(z_d, z_O);
+      d.e_p = p_O - ds.p;
+      const Vector3d omega_O = o.v_O.tail<3>();
+      const Vector4d e_rate = quaternionErrorRate(d.e_zeta, omega_O, ds.v.tail<3>());
+      Vector3d s, sd;
+      if (g.error == AdaptiveError::Quaternion)
+      {
+        s = d.e_zeta.tail<3>();
+        sd = e_rate.tail<3>();
+      }
+      else
+      {
+        s = d.e_zeta[0] * d.e_zeta.tail<3>();
+        sd = e_rate[0] * d.e_zeta.tail<3>() + d.e_zeta[0] * e_rate.tail<3>();
+      }
+      d.v_f.head<3>() = ds.v.head<3>() - g.k_p.cwiseProduct(d.e_p);
+      d.v_f.tail<3>() = ds.v.tail<3>() + g.k_zeta.cwiseProduct(s);
+      const Vector3d dv_lin = o.v_O.head<3>() - ds.v.head<3>();
+      d.vd_f.head<3>() = ds.a.head<3>() - g.k_p.cwiseProduct(dv_lin);
+      d.vd_f.tail<3>() = ds.a.tail<3>() + g.k_zeta.cwiseProduct(sd);
+      d.e6.head<3>() = d.e_p;
+      d.e6.tail<3>() = -s;
+
+      // task-space references
+      d.tmp6 = o.v_O - d.v_f;
+      taskVec(P, d.tmp6, d.e_vf);
+      d.tmp6.noalias() = o.J_O * d.v_f;
+      taskVec(P, d.tmp6, d.v_ri);
+      d.tmp6.noalias() = o.J_O * d.vd_f;
+      d.tmp6b.noalias() = o.J_O_dot * d.v_f;
+      d.tmp6 += d.tmp6b;
+      taskVec(P, d.tmp6, d.a_ri);
+
+      // regressors
+      P.rowsOf(o.J, d.Jt);
+      TaskRegressorData & rg = d.regressor;
+      try
+      {
+        // Y_i = J^-T Y_SL, kept as its factors (rg.fused) or formed (rg.Y_task)
+        taskRegressorTerms(arm, o.arm_data, rg, d.Jt, o.q, o.dq, d.v_ri, d.a_ri);
+      }
+      catch (const SingularConfigurationError & e)
+      {
+        singularStop(d.stop, t, e, d.Jt);
+        return false;
+      }
+      objectRegressor(R, o.v_O, d.v_f, d.vd_f, ctx.gravity_W, d.Y_O6);
+      for (int r = 0; r < k; ++r)
+        d.Y_O.row(r) = d.Y_O6.row(P.rows[static_cast<std::size_t>(r)]);
+
+      // disturbance regressors (diagonals)
+      if (g.has_delta)
+      {
+        paperDeltaAgent(t, o.q, o.dq, g.delta.omega_i, g.delta.phase_i, d.delta_i);
+        const double xn = objectPoseNorm(P, p_O, R, o.v_O, g.delta.object_norm);
+        taskVec(P, o.v_O, d.tmp_k);
+        const double sO = xn * std::sin(g.delta.omega_O * t + g.delta.phase_O);
+        d.delta_O = (sO + d.tmp_k.array()).matrix();
+      }
+
+      taskMat(P, o.J_M, d.J_M);
+      taskMat(P, o.J_O, d.J_Oi);
+
+      // bracket = -e + Y_O theta_O + delta_O d_O - K_v e_vf
+      taskVec(P, d.e6, d.tmp_k);
+      d.bracket = -d.tmp_k;
+      d.tmp_k2.noalias() = d.Y_O * d.theta_O;
+      d.bracket += d.tmp_k2;
+      if (g.has_delta)
+        d.bracket += d.delta_O.cwiseProduct(d.d_O);
+      d.bracket -= g.K_v.cwiseProduct(d.e_vf);
+
+      // u = Y_i theta_i + delta_i d_i + J_M bracket (+ internal)
+      if (rg.fused)
+      {
+        d.Ytheta.noalias() = rg.Y * d.theta_i;
+        d.u.noalias() = rg.J_inv.transpose() * d.Ytheta;
+      }
+      else
+        d.u.noalias() = rg.Y_task * d.theta_i;
+      if (g.has_delta)
+        d.u += d.delta_i.cwiseProduct(d.d_i);
+      d.tmp_k.noalias() = d.J_M * d.bracket;
+      d.u += d.tmp_k;
+      if (o.has_internal)
+      {
+        taskVec(P, o.internal, d.tmp_k);
+        d.u += d.tmp_k;
+      }
+      d.tau.noalias() = d.Jt.transpose() * d.u;
+
+      d.theta_hat = d.theta_i;
+      d.theta_O_hat = d.theta_O;
+      d.d_hat = d.d_i;
+      d.d_O_hat = d.d_O;
+
+      // the derivatives at t_k, integrated at the next call
+      d.w.noalias() = d.J_Oi * d.e_vf;
+      if (rg.fused)
+      {
+        d.Jiw.noalias() = rg.J_inv * d.w;
+        d.dtheta_i.noalias() = rg.Y.transpose() * d.Jiw;
+      }
+      else
+        d.dtheta_i.noalias() = rg.Y_task.transpose() * d.w;
+      d.dtheta_i *= -g.gamma_i;
+      d.dtheta_O.noalias() = d.Y_O.transpose() * d.e_vf;
+      d.dtheta_O *= -g.gamma_O;
+      if (g.has_delta)
+      {
+        d.dd_i = (-g.beta_i) * d.delta_i.cwiseProduct(d.w);
+        d.dd_O = (-g.beta_O) * d.delta_O.cwiseProduct(d.e_vf);
+      }
+      d.pending_t = t;
+      d.has_pending = true;
+      return true;
+    }
+  } // namespace control
+} // namespace coopmanip

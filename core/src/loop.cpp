@@ -1,0 +1,528 @@
+// Mirror of coopmanip/sim/runner.py: simulate (see include/coopmanip/loop.hpp).
+// Its own translation unit: it instantiates the four laws' visits but no Pinocchio
+// algorithm (every Pinocchio call goes through plant.cpp / integrate.cpp / the laws).
+#include "coopmanip/loop.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <type_traits>
+
+namespace coopmanip
+{
+  namespace
+  {
+    using control::format;
+
+    template<class Law>
+    struct DataOf;
+    template<>
+    struct DataOf<control::AdaptiveController>
+    {
+      typedef control::AdaptiveControllerData type;
+    };
+    template<>
+    struct DataOf<control::PPCController>
+    {
+      typedef control::PPCControllerData type;
+    };
+    template<>
+    struct DataOf<control::ComputedTorque>
+    {
+      typedef control::ComputedTorqueData type;
+    };
+    template<>
+    struct DataOf<control::GravityCompensation>
+    {
+      typedef control::GravityCompensationData type;
+    };
+
+    // --- the laws' outputs: tau, then the Python ControlOutput.internals -----------------
+    // Same names, sizes and order as coopmanip_core._laws.output_layout (the Python glue
+    // compares the two layouts before a run).
+
+    template<typename F>
+    void outputs(const control::AdaptiveControllerData & d, F && f)
+    {
+      f("e_p", d.e_p.data(), 3);
+      f("e_zeta", d.e_zeta.data(), 4);
+      f("e_vf", d.e_vf.data(), d.e_vf.size());
+      f("u", d.u.data(), d.u.size());
+      f("theta_hat", d.theta_hat.data(), d.theta_hat.size());
+      f("theta_O_hat", d.theta_O_hat.data(), 10);
+      f("d_hat", d.d_hat.data(), d.d_hat.size());
+      f("d_O_hat", d.d_O_hat.data(), d.d_O_hat.size());
+    }
+
+    template<typename F>
+    void outputs(const control::PPCControllerData & d, F && f)
+    {
+      f("e_s", d.e_s.data(), d.e_s.size());
+      f("rho_s", d.rho_s.data(), d.rho_s.size());
+      f("e_v", d.e_v.data(), d.e_v.size());
+      f("rho_v", d.rho_v.data(), d.rho_v.size());
+      f("v_r", d.v_r.data(), d.v_r.size());
+      f("u", d.u.data(), d.u.size());
+    }
+
+    template<typename F>
+    void outputs(const control::ComputedTorqueData & d, F && f)
+    {
+      f("e", d.e.data(), 6);
+      f("u", d.u.data(), d.u.size());
+    }
+
+    template<typename F>
+    void outputs(const control::GravityCompensationData & d, F && f)
+    {
+      f("u", d.u.data(), d.u.size());
+    }
+
+    const ArmModel & lawArm(const AgentLaw & law)
+    {
+      return std::visit([](const auto & l) -> const ArmModel & { return l.ctx.arm; }, law);
+    }
+
+    const char * modeName(FailureMode m)
+    {
+      return m == FailureMode::Limp ? "limp" : "release";
+    }
+
+    void addEvent(LoopData & d, double time, const char * kind, std::string message, int agent = -1,
+                  bool has_value = false, double value = 0.0, std::string quantity = std::string())
+    {
+      LoopEvent e;
+      e.time = time;
+      e.kind = kind;
+      e.message = std::move(message);
+      e.agent = agent;
+      e.has_value = has_value;
+      e.value = value;
+      e.quantity = std::move(quantity);
+      d.events.push_back(std::move(e));
+    }
+
+    /// EventLog.non_finite.
+    void nonFinite(LoopData & d, double t, const char * detail)
+    {
+      std::string msg = format("non-finite plant state at t = %.4f s", t);
+      if (detail != nullptr && detail[0] != '\0')
+      {
+        msg += " (";
+        msg += detail;
+        msg += ")";
+      }
+      addEvent(d, t, "non_finite", std::move(msg));
+      d.status = LoopStatus::Diverged;
+    }
+
+    /// Sensors.read for agent i at control instant c: into agent.qm, agent.dqm.
+    void readSensors(const LoopModel & m, LoopData & d, int i, long c)
+    {
+      const LoopSensors & s = m.settings.sensors;
+      LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
+      const std::size_t ii = static_cast<std::size_t>(i);
+      const int nq = m.plant.arms[ii].nq(), nv = m.plant.arms[ii].nv();
+      a.qm = d.q.segment(m.plant.q_start[ii], nq);
+      a.dqm = d.v.segment(m.plant.v_start[ii], nv);
+      if (s.noise_q || s.noise_dq)
+      {
+        const long r = c - d.noise_first;
+        if (r < 0 || r >= static_cast<long>(d.noise.rows()))
+          throw std::out_of_range(format(
+            "Loop: sensor noise for control instant %ld was not provided (set_noise covers %ld..%ld)", c,
+            d.noise_first, d.noise_first + static_cast<long>(d.noise.rows()) - 1));
+        const int off = m.noise_offset[ii];
+        if (s.noise_q)
+          a.qm += d.noise.row(r).segment(off, nq).transpose();
+        if (s.noise_dq)
+          a.dqm += d.noise.row(r).segment(off + nq, nv).transpose();
+      }
+      if (s.encoder_resolution > 0)
+      {
+        const double res = s.encoder_resolution;
+        for (int j = 0; j < nq; ++j)
+          a.qm[j] = std::nearbyint(a.qm[j] / res) * res;  // np.round: half to even
+      }
+      if (s.delay_samples == 1)
+      {
+        if (a.has_prev)
+        {
+          // Hand over the previous reading, keep this one for the next instant.
+          a.qm.swap(a.prev_q);
+          a.dqm.swap(a.prev_dq);
+        }
+        else
+        {
+          a.prev_q = a.qm;
+          a.prev_dq = a.dqm;
+          a.has_prev = true;
+        }
+      }
+    }
+
+    /// AgentBank.control: false when a law stopped the run (event recorded).
+    bool controlAgents(const LoopModel & m, LoopData & d, double t, long k)
+    {
+      const LoopSettings & s = m.settings;
+      const long c = k / s.control_every;
+      const bool start = (k == 0);
+      for (int i = 0; i < m.nAgents(); ++i)
+      {
+        LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
+        if (a.failed)
+          continue;
+        readSensors(m, d, i, c);
+        const control::ControllerStop * stop = nullptr;
+        bool finite = true;
+        std::visit(
+          [&](const auto & law) {
+            typedef typename DataOf<std::decay_t<decltype(law)>>::type Data;
+            Data & ld = std::get<Data>(a.law_data);
+            if (start && !control::initialize(law, ld, t, a.qm, a.dqm))
+            {
+              stop = &ld.stop;
+              return;
+            }
+            if (!control::step(law, ld, t, a.qm, a.dqm))
+            {
+              stop = &ld.stop;
+              return;
+            }
+            if (!ld.tau.allFinite())
+            {
+              finite = false;
+              return;
+            }
+            a.tau_cmd = ld.tau;
+            double * o = a.internals.data();
+            outputs(ld, [&](const char *, const double * x, Eigen::Index n) {
+              std::copy(x, x + n, o);
+              o += n;
+            });
+          },
+          m.agents[static_cast<std::size_t>(i)]);
+        if (stop != nullptr)
+        {
+          if (stop->kind == control::StopKind::SingularConfiguration)
+            addEvent(d, t, "singular_configuration",
+                     format("agent %d: %s at t = %.4f s", i, stop->message.c_str(), t), i);
+          else
+            addEvent(d, stop->time, "controller_stop", stop->message, i, true, stop->value, stop->quantity);
+          d.status = LoopStatus::Stopped;
+          return false;
+        }
+        if (!finite)
+        {
+          addEvent(d, t, "controller_stop", format("agent %d: non-finite torque command at t = %.4f s", i, t), i,
+                   false, 0.0, "tau_cmd");
+          d.status = LoopStatus::Stopped;
+          return false;
+        }
+        a.has_internals = true;
+        const VectorXd & lim = s.torque_limits[static_cast<std::size_t>(i)];
+        if (s.saturate)
+          a.tau = a.tau_cmd.cwiseMax(-lim).cwiseMin(lim);  // np.clip
+        else
+          a.tau = a.tau_cmd;
+        d.forcing.tau_held.segment(m.plant.v_start[static_cast<std::size_t>(i)], a.tau.size()) = a.tau;
+      }
+      return true;
+    }
+
+    /// AgentBank.failures_due + EventLog.failure (+ the engine's release).
+    void failuresDue(const LoopModel & m, LoopData & d, double t)
+    {
+      const std::vector<LoopFailure> & fs = m.settings.failures;
+      while (d.next_failure < fs.size() && fs[d.next_failure].time <= t + 1e-12)
+      {
+        const LoopFailure & f = fs[d.next_failure++];
+        const std::size_t i = static_cast<std::size_t>(f.agent);
+        LoopAgent & a = *d.agents[i];
+        a.failed = true;
+        a.tau_cmd.setZero();
+        a.tau.setZero();
+        d.forcing.tau_held.segment(m.plant.v_start[i], a.tau.size()).setZero();
+        if (f.mode == FailureMode::Release)
+        {
+          d.active[i] = false;
+          setActiveGrasps(m.plant, d.plant_data, d.active);  // allocates: once per release
+        }
+        addEvent(d, t, "agent_failure", format("agent %d failed (%s) at t = %.4f s", f.agent, modeName(f.mode), t),
+                 f.agent);
+      }
+    }
+
+    /// Recorder.record: the state at t with the step's grasp wrenches; returns the residual.
+    double record(const LoopModel & m, LoopData & d, double t)
+    {
+      const PlantModel & p = m.plant;
+      LoopLogs & L = d.logs;
+      const Eigen::Index r = static_cast<Eigen::Index>(L.rows);
+      const int oq = p.object_q, N = p.nAgents();
+      const VectorXd & q = d.q;
+      L.time[r] = t;
+      L.position.row(r) = q.segment<3>(oq).transpose();
+      Eigen::Vector4d z(q[oq + 6], q[oq + 3], q[oq + 4], q[oq + 5]);
+      if (r > 0 && z.dot(L.quat_wxyz.row(r - 1).transpose()) < 0)  // z and -z are one rotation
+        z = -z;
+      L.quat_wxyz.row(r) = z.transpose();
+      {
+        const Matrix3d R = objectRotation(p, q);  // pin.Quaternion(q[3:7]).matrix()
+        const Vector6d nu = d.v.segment<6>(p.object_v);
+        L.twist.row(r).head<3>() = (R * nu.head<3>()).transpose();
+        L.twist.row(r).tail<3>() = (R * nu.tail<3>()).transpose();
+      }
+      const std::pair<double, double> pr = constraintResidual(p, d.plant_data, q);
+      const double res = std::max(pr.first, pr.second);
+      L.residual[r] = res;
+
+      // Internal wrench (I - G_M^+(R) G(R)^T) f with G_M^+(R) = blkdiag(diag(R, R)) D0 diag(R, R)^T.
+      const Matrix3d R = Eigen::Quaterniond(q[oq + 6], q[oq + 3], q[oq + 4], q[oq + 5]).normalized().toRotationMatrix();
+      const WrenchStack & wE = d.plant_data.acc.wrench_E;
+      Vector3d F = Vector3d::Zero(), n = Vector3d::Zero();
+      for (int i = 0; i < N; ++i)
+      {
+        const Vector3d pi = R * p.p_EO_O[static_cast<std::size_t>(i)];
+        const Vector3d Fi = wE.row(i).head<3>().transpose();
+        F += Fi;
+        n += wE.row(i).tail<3>().transpose() - pi.cross(Fi);  // J_Oi^T f_i = [F; n - p x F]
+      }
+      Vector6d w_body;
+      w_body.head<3>().noalias() = R.transpose() * F;
+      w_body.tail<3>().noalias() = R.transpose() * n;
+      d.u0.noalias() = m.distribution0 * w_body;
+      for (int i = 0; i < N; ++i)
+      {
+        L.internal_wrench.row(r).segment<3>(6 * i) =
+          wE.row(i).head<3>() - (R * d.u0.segment<3>(6 * i)).transpose();
+        L.internal_wrench.row(r).segment<3>(6 * i + 3) =
+          wE.row(i).tail<3>() - (R * d.u0.segment<3>(6 * i + 3)).transpose();
+      }
+
+      for (int i = 0; i < N; ++i)
+      {
+        const std::size_t ii = static_cast<std::size_t>(i);
+        const LoopAgent & a = *d.agents[ii];
+        const int nq = p.arms[ii].nq(), nv = p.arms[ii].nv();
+        L.q[ii].row(r) = q.segment(p.q_start[ii], nq).transpose();
+        L.dq[ii].row(r) = d.v.segment(p.v_start[ii], nv).transpose();
+        L.tau_cmd[ii].row(r) = a.tau_cmd.transpose();
+        L.tau[ii].row(r) = a.tau.transpose();
+        L.wrench[ii].row(r) = wE.row(i);
+        if (a.has_internals)
+        {
+          L.internals[ii].row(r) = a.internals.transpose();
+          L.internals_logged[ii] = true;
+        }
+      }
+      L.rows += 1;
+      return res;
+    }
+  } // namespace
+
+  const char * loopStatusName(LoopStatus s)
+  {
+    switch (s)
+    {
+    case LoopStatus::Running:
+      return "running";
+    case LoopStatus::Completed:
+      return "completed";
+    case LoopStatus::Stopped:
+      return "stopped";
+    case LoopStatus::Diverged:
+      return "diverged";
+    }
+    return "?";
+  }
+
+  LoopModel::LoopModel(
+    PlantModel plant_, std::vector<AgentLaw> agents_, Forcing disturbances_, MatrixXd distribution0_,
+    LoopSettings settings_)
+  : plant(std::move(plant_))
+  , agents(std::move(agents_))
+  , disturbances(std::move(disturbances_))
+  , distribution0(std::move(distribution0_))
+  , settings(std::move(settings_))
+  {
+    const int N = plant.nAgents();
+    const LoopSettings & s = settings;
+    if (static_cast<int>(agents.size()) != N)
+      throw std::invalid_argument(format("Loop: %d agent laws for %d agents", int(agents.size()), N));
+    for (int i = 0; i < N; ++i)
+    {
+      const ArmModel & la = lawArm(agents[static_cast<std::size_t>(i)]);
+      const ArmModel & pa = plant.arms[static_cast<std::size_t>(i)];
+      if (la.nq() != pa.nq() || la.nv() != pa.nv())
+        throw std::invalid_argument(format("Loop: agent %d's law is for an arm of another size", i));
+    }
+    if (!(s.dt > 0) || !std::isfinite(s.dt))
+      throw std::invalid_argument("Loop: dt must be a positive number of seconds");
+    if (s.control_every < 1 || s.log_every < 1 || s.n_steps < 0)
+      throw std::invalid_argument("Loop: control_every and log_every must be >= 1, n_steps >= 0");
+    if (static_cast<int>(s.torque_limits.size()) != N)
+      throw std::invalid_argument("Loop: one torque limit vector per agent");
+    for (int i = 0; i < N; ++i)
+      if (s.torque_limits[static_cast<std::size_t>(i)].size() != plant.arms[static_cast<std::size_t>(i)].nv())
+        throw std::invalid_argument(format("Loop: agent %d's torque limits need one entry per joint", i));
+    if (distribution0.rows() != 6 * N || distribution0.cols() != 6)
+      throw std::invalid_argument("Loop: the distribution matrix at R = I must be 6N x 6");
+    for (std::size_t j = 0; j < s.failures.size(); ++j)
+    {
+      const LoopFailure & f = s.failures[j];
+      if (f.agent < 0 || f.agent >= N)
+        throw std::invalid_argument(format("Loop: failure of agent %d: index out of range", f.agent));
+      if (j > 0 && s.failures[j - 1].time > f.time)  // (NaN times pass: the Python queue keeps them too)
+        throw std::invalid_argument("Loop: failures must be given in time order");
+    }
+    if (s.sensors.delay_samples != 0 && s.sensors.delay_samples != 1)
+      throw std::invalid_argument("Loop: sensor delay_samples must be 0 or 1");
+    if (!(s.sensors.encoder_resolution >= 0))
+      throw std::invalid_argument("Loop: encoder_resolution must be non-negative");
+    disturbances.tau_held = VectorXd::Zero(plant.model.nv);
+    checkForcing(plant, disturbances);
+
+    n_logged = 0;
+    for (long k = 0; k < s.n_steps; ++k)
+      n_logged += logged(k) ? 1 : 0;
+    noise_width = 0;
+    for (const ArmModel & a : plant.arms)
+    {
+      noise_offset.push_back(noise_width);
+      noise_width += a.nq() + a.nv();
+    }
+  }
+
+  bool LoopModel::logged(long k) const
+  {
+    // SimulationConfig.logged: k % log_every == 0 or k * dt < log_dense_until.
+    return k % settings.log_every == 0 || static_cast<double>(k) * settings.dt < settings.log_dense_until;
+  }
+
+  LoopData::LoopData(const LoopModel & m, const VectorXd & q0, const VectorXd & v0)
+  : q(q0)
+  , v(v0)
+  , plant_data(m.plant)
+  , forcing(m.disturbances)
+  {
+    const PlantModel & p = m.plant;
+    const int N = p.nAgents();
+    if (q0.size() != p.model.nq || v0.size() != p.model.nv)
+      throw std::invalid_argument(
+        format("Loop: q0 needs %d entries and v0 %d (the plant's nq, nv)", p.model.nq, p.model.nv));
+    forcing.tau_held = VectorXd::Zero(p.model.nv);
+    active.assign(static_cast<std::size_t>(N), true);
+    const Eigen::Index T = static_cast<Eigen::Index>(m.n_logged);
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    logs.time = VectorXd::Zero(T);
+    logs.residual = VectorXd::Zero(T);
+    logs.position = RowMatrixXd::Zero(T, 3);
+    logs.quat_wxyz = RowMatrixXd::Zero(T, 4);
+    logs.twist = RowMatrixXd::Zero(T, 6);
+    logs.internal_wrench = RowMatrixXd::Zero(T, 6 * N);
+    for (int i = 0; i < N; ++i)
+    {
+      const std::size_t ii = static_cast<std::size_t>(i);
+      const ArmModel & arm = p.arms[ii];
+      std::unique_ptr<LoopAgent> a(new LoopAgent);
+      std::visit(
+        [&](const auto & law) {
+          typedef typename DataOf<std::decay_t<decltype(law)>>::type Data;
+          a->law_data.template emplace<Data>(law);
+          std::vector<std::pair<std::string, int>> layout;
+          outputs(std::get<Data>(a->law_data), [&](const char * name, const double *, Eigen::Index n) {
+            layout.emplace_back(name, static_cast<int>(n));
+          });
+          output_layouts.push_back(std::move(layout));
+        },
+        m.agents[ii]);
+      int width = 0;
+      for (const auto & e : output_layouts.back())
+        width += e.second;
+      a->qm = VectorXd::Zero(arm.nq());
+      a->dqm = VectorXd::Zero(arm.nv());
+      a->prev_q = VectorXd::Zero(arm.nq());
+      a->prev_dq = VectorXd::Zero(arm.nv());
+      a->tau_cmd = VectorXd::Zero(arm.nv());
+      a->tau = VectorXd::Zero(arm.nv());
+      a->internals = VectorXd::Zero(width);
+      agents.push_back(std::move(a));
+      logs.q.push_back(RowMatrixXd::Zero(T, arm.nq()));
+      logs.dq.push_back(RowMatrixXd::Zero(T, arm.nv()));
+      logs.tau_cmd.push_back(RowMatrixXd::Zero(T, arm.nv()));
+      logs.tau.push_back(RowMatrixXd::Zero(T, arm.nv()));
+      logs.wrench.push_back(RowMatrixXd::Zero(T, 6));
+      logs.internals.push_back(RowMatrixXd::Constant(T, width, nan));
+    }
+    logs.internals_logged.assign(static_cast<std::size_t>(N), false);
+    u0 = VectorXd::Zero(6 * N);
+    events.reserve(16);
+    noise = RowMatrixXd::Zero(0, m.noise_width);
+  }
+
+  void setNoise(const LoopModel & m, LoopData & d, long first, const RowMatrixXd & rows)
+  {
+    if (rows.cols() != m.noise_width)
+      throw std::invalid_argument(
+        format("set_noise: rows need %d columns (q then dq noise of every agent)", m.noise_width));
+    if (first < 0)
+      throw std::invalid_argument("set_noise: first control instant must be >= 0");
+    d.noise = rows;
+    d.noise_first = first;
+  }
+
+  bool run(const LoopModel & m, LoopData & d, long n_steps)
+  {
+    const LoopSettings & s = m.settings;
+    for (long j = 0; j < n_steps && !d.ended(); ++j)
+    {
+      if (d.k >= s.n_steps)
+      {
+        d.status = LoopStatus::Completed;
+        break;
+      }
+      const long k = d.k;
+      const double t = static_cast<double>(k) * s.dt;  // Python: t = k * dt
+      failuresDue(m, d, t);
+      if (k % s.control_every == 0 && !controlAgents(m, d, t, k))
+        break;
+      try
+      {
+        coopmanip::step(m.plant, d.plant_data, t, d.q, d.v, s.dt, d.forcing, s.scheme, s.project);
+      }
+      catch (const NonFiniteStateError & e)
+      {
+        nonFinite(d, t + s.dt, e.what());
+        break;
+      }
+      catch (const LinAlgError & e)
+      {
+        nonFinite(d, t + s.dt, e.what());
+        break;
+      }
+      if (m.logged(k))
+      {
+        const double res = record(m, d, t);
+        if (res > s.drift_tolerance && !d.drifting)
+        {
+          d.drifting = true;
+          addEvent(d, t, "constraint_drift",
+                   format("constraint residual %.3g exceeds %g at t = %.4f s", res, s.drift_tolerance, t), -1, true,
+                   res);
+        }
+      }
+      d.q = d.plant_data.q_next;
+      d.v = d.plant_data.v_next;
+      if (!(d.q.allFinite() && d.v.allFinite()))
+      {
+        nonFinite(d, t + s.dt, "");
+        break;
+      }
+      d.k = k + 1;
+    }
+    if (!d.ended() && d.k >= s.n_steps)
+      d.status = LoopStatus::Completed;
+    return d.ended();
+  }
+} // namespace coopmanip

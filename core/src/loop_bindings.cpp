@@ -1,0 +1,189 @@
+// Thin nanobind bindings of the sampled-data loop (module coopmanip_core._loop).
+//
+// PlantModel, Forcing (module _core) and the four laws (module _laws) are the types those
+// modules bind; both are imported first (nanobind shares types between the extension
+// modules of one interpreter). The Python glue is coopmanip_core/loop.py (class Loop) and,
+// from coopmanip's own objects, coopmanip/sim/compiled.py.
+//
+//   model = LoopModel(plant, laws, disturbances, distribution0, dt=..., ...)
+//   data = LoopData(model, q0, v0)
+//   ended = run(model, data, n)        # at most n steps, the GIL released meanwhile
+//   set_noise(model, data, first, rows); logs(data); data.events; data.status
+#include <tuple>
+
+#include <nanobind/nanobind.h>
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+
+#include "coopmanip/loop.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using namespace coopmanip;
+
+namespace
+{
+  Scheme schemeFromString(const std::string & s)
+  {
+    if (s == "rk4")
+      return Scheme::RK4;
+    if (s == "semi_implicit_euler")
+      return Scheme::SemiImplicitEuler;
+    throw std::invalid_argument("integration scheme '" + s + "' unknown; use one of rk4, semi_implicit_euler");
+  }
+
+  FailureMode modeFromString(const std::string & s)
+  {
+    if (s == "limp")
+      return FailureMode::Limp;
+    if (s == "release")
+      return FailureMode::Release;
+    throw std::invalid_argument("failure mode '" + s + "': use limp or release");
+  }
+
+  AgentLaw lawFromPython(const nb::handle & o, std::size_t i)
+  {
+    if (nb::isinstance<control::AdaptiveController>(o))
+      return AgentLaw(nb::cast<const control::AdaptiveController &>(o));
+    if (nb::isinstance<control::PPCController>(o))
+      return AgentLaw(nb::cast<const control::PPCController &>(o));
+    if (nb::isinstance<control::ComputedTorque>(o))
+      return AgentLaw(nb::cast<const control::ComputedTorque &>(o));
+    if (nb::isinstance<control::GravityCompensation>(o))
+      return AgentLaw(nb::cast<const control::GravityCompensation &>(o));
+    throw nb::type_error(("Loop: agent " + std::to_string(i) + ": a law of coopmanip_core._laws is needed "
+                          "(AdaptiveController, PPCController, ComputedTorque or GravityCompensation), got "
+                          + std::string(nb::type_name(o.type()).c_str()))
+                           .c_str());
+  }
+
+  nb::object eventValue(const LoopEvent & e)
+  {
+    return e.has_value ? nb::cast(e.value) : nb::none();
+  }
+} // namespace
+
+NB_MODULE(_loop, m)
+{
+  m.doc() = "coopmanip C++ core: the whole sampled-data loop (mirror of coopmanip.sim.runner.simulate)";
+  nb::module_::import_("coopmanip_core._core");  // PlantModel, Forcing
+  nb::module_::import_("coopmanip_core._laws");  // the four laws
+
+  nb::class_<LoopEvent>(m, "LoopEvent", "One event of the run (coopmanip.io.results.Event's fields).")
+    .def_ro("time", &LoopEvent::time)
+    .def_ro("kind", &LoopEvent::kind)
+    .def_ro("message", &LoopEvent::message)
+    .def_ro("agent", &LoopEvent::agent)
+    .def_prop_ro("value", &eventValue, "The offending number, or None.")
+    .def_ro("quantity", &LoopEvent::quantity)
+    .def("__repr__", [](const LoopEvent & e) { return "LoopEvent(" + e.kind + ": " + e.message + ")"; });
+
+  nb::class_<LoopModel>(m, "LoopModel", "Immutable description of one run: plant, agents' laws, settings.")
+    .def(
+      "__init__",
+      [](LoopModel * self, const PlantModel & plant, const std::vector<nb::object> & laws,
+         const Forcing & disturbances, const MatrixXd & distribution0, double dt, int control_every, long n_steps,
+         const std::string & scheme, bool project, bool saturate, const std::vector<VectorXd> & torque_limits,
+         int log_every, double log_dense_until, double drift_tolerance,
+         const std::vector<std::tuple<double, int, std::string>> & failures, bool noise_q, bool noise_dq,
+         double encoder_resolution, int delay_samples) {
+        std::vector<AgentLaw> agents;
+        agents.reserve(laws.size());
+        for (std::size_t i = 0; i < laws.size(); ++i)
+          agents.push_back(lawFromPython(laws[i], i));
+        LoopSettings s;
+        s.dt = dt;
+        s.control_every = control_every;
+        s.n_steps = n_steps;
+        s.scheme = schemeFromString(scheme);
+        s.project = project;
+        s.saturate = saturate;
+        s.torque_limits = torque_limits;
+        s.log_every = log_every;
+        s.log_dense_until = log_dense_until;
+        s.drift_tolerance = drift_tolerance;
+        for (const auto & f : failures)
+          s.failures.push_back(LoopFailure{std::get<0>(f), std::get<1>(f), modeFromString(std::get<2>(f))});
+        s.sensors.noise_q = noise_q;
+        s.sensors.noise_dq = noise_dq;
+        s.sensors.encoder_resolution = encoder_resolution;
+        s.sensors.delay_samples = delay_samples;
+        new (self) LoopModel(plant, std::move(agents), disturbances, distribution0, std::move(s));
+      },
+      "plant"_a, "laws"_a, "disturbances"_a, "distribution0"_a, "dt"_a, "control_every"_a, "n_steps"_a,
+      "scheme"_a = "rk4", "project"_a = true, "saturate"_a = true, "torque_limits"_a, "log_every"_a = 1,
+      "log_dense_until"_a = 0.0, "drift_tolerance"_a = 1e-6,
+      "failures"_a = std::vector<std::tuple<double, int, std::string>>(), "noise_q"_a = false,
+      "noise_dq"_a = false, "encoder_resolution"_a = 0.0, "delay_samples"_a = 0,
+      "laws: one coopmanip_core._laws law per agent (copied); disturbances: a Forcing with the paper's "
+      "disturbances (its tau_held is ignored); distribution0: G_M^+ at R = I (6N x 6); failures: "
+      "(time, agent, 'limp' | 'release') in time order; noise_q / noise_dq: the run's sensors add the noise "
+      "given by set_noise.")
+    .def_prop_ro("n_agents", &LoopModel::nAgents)
+    .def_ro("n_logged", &LoopModel::n_logged, "Rows of the logs (SimulationConfig.logged over the run).")
+    .def_ro("noise_width", &LoopModel::noise_width)
+    .def_ro("noise_offset", &LoopModel::noise_offset)
+    .def_prop_ro("n_steps", [](const LoopModel & mm) { return mm.settings.n_steps; })
+    .def_prop_ro("control_every", [](const LoopModel & mm) { return mm.settings.control_every; })
+    .def_prop_ro("dt", [](const LoopModel & mm) { return mm.settings.dt; })
+    .def("logged", &LoopModel::logged, "k"_a, "Whether step k is recorded.");
+
+  nb::class_<LoopData>(m, "LoopData", "State of one run: plant state, laws' state, held torques, logs, events.")
+    .def(nb::init<const LoopModel &, const VectorXd &, const VectorXd &>(), "model"_a, "q0"_a, "v0"_a,
+         nb::keep_alive<1, 2>())
+    .def_ro("k", &LoopData::k, "The next integration step.")
+    .def_prop_ro("status", [](const LoopData & d) { return std::string(loopStatusName(d.status)); })
+    .def_prop_ro("ended", &LoopData::ended)
+    .def_prop_ro("q", [](const LoopData & d) { return VectorXd(d.q); })
+    .def_prop_ro("v", [](const LoopData & d) { return VectorXd(d.v); })
+    .def_prop_ro("rows", [](const LoopData & d) { return d.logs.rows; }, "Rows logged so far.")
+    .def_prop_ro("events", [](const LoopData & d) { return d.events; })
+    .def_prop_ro("n_events", [](const LoopData & d) { return d.events.size(); })
+    .def_ro("output_layouts", &LoopData::output_layouts,
+            "Per agent: [(name, size)] of its law's internals (the order of _laws.output_layout).")
+    .def_prop_ro("active", [](const LoopData & d) { return d.active; }, "Grasps still acting.");
+
+  m.def("run", &coopmanip::run, "model"_a, "data"_a, "n_steps"_a, nb::call_guard<nb::gil_scoped_release>(),
+        "Advance at most n_steps integration steps (the GIL released); True when the run has ended.");
+  m.def(
+    "set_noise",
+    [](const LoopModel & mm, LoopData & d, long first, const RowMatrixXd & rows) { setNoise(mm, d, first, rows); },
+    "model"_a, "data"_a, "first"_a, "rows"_a,
+    "Sensor noise for control instants first, first+1, ...: (rows, noise_width), agent i's q noise at "
+    "noise_offset[i], its dq noise right after.");
+  m.def(
+    "logs",
+    [](const LoopData & d) {
+      const LoopLogs & L = d.logs;
+      const Eigen::Index n = static_cast<Eigen::Index>(L.rows);
+      nb::dict out;
+      out["time"] = VectorXd(L.time.head(n));
+      out["position"] = RowMatrixXd(L.position.topRows(n));
+      out["quat_wxyz"] = RowMatrixXd(L.quat_wxyz.topRows(n));
+      out["twist"] = RowMatrixXd(L.twist.topRows(n));
+      out["internal_wrench"] = RowMatrixXd(L.internal_wrench.topRows(n));
+      out["constraint_residual"] = VectorXd(L.residual.head(n));
+      nb::list agents;
+      for (std::size_t i = 0; i < L.q.size(); ++i)
+      {
+        nb::dict a;
+        a["q"] = RowMatrixXd(L.q[i].topRows(n));
+        a["dq"] = RowMatrixXd(L.dq[i].topRows(n));
+        a["tau_cmd"] = RowMatrixXd(L.tau_cmd[i].topRows(n));
+        a["tau"] = RowMatrixXd(L.tau[i].topRows(n));
+        a["wrench"] = RowMatrixXd(L.wrench[i].topRows(n));
+        a["internals"] = RowMatrixXd(L.internals[i].topRows(n));
+        a["has_controller"] = bool(L.internals_logged[i]);
+        agents.append(a);
+      }
+      out["agents"] = agents;
+      return out;
+    },
+    "data"_a,
+    "The rows logged so far, as new numpy arrays: time, position, quat_wxyz, twist, internal_wrench, "
+    "constraint_residual and per agent q, dq, tau_cmd, tau, wrench, internals (T, sum of the layout sizes; NaN "
+    "before the agent's first command) and has_controller (some logged row has its internals).");
+}

@@ -1,0 +1,399 @@
+"""The compiled sampled-data loop (``coopmanip_core.Loop``, ``simulate`` with
+``implementation = "compiled"``) against the Python loop, the oracle.
+
+Each case builds the run twice from the scenario (once per implementation: controllers
+carry state) and compares the whole :class:`SimulationResult`: the same rows at the same
+times, the same events (kind, time, agent, quantity, message; value to 1e-9), the same
+status and attributes (but ``wall_time_s`` and ``implementation``), and the arrays to
+
+    max |x_compiled - x_python| <= 1e-9 * max(1, max |x_python|)
+
+i.e. 1e-9 absolute for the O(1) pose (m, unit quaternion) and joints, relative to the
+largest value for torques, wrenches and internals. Why 1e-9 and not bit-identity: both
+sides call the same compiled Pinocchio on the same model (``saveToString``), the same
+trajectory samples and the same noise, but round differently in the small products
+(numpy/OpenBLAS against Eigen), in the projection's Cholesky factor (LAPACK against Eigen)
+and in ``tanh`` (numpy against libm): O(1e-16) per step, which the closed loop carries
+along over 2000 steps. Measured over 2 s of every built-in scenario: pose <= 1e-12,
+torques <= 1e-12 relative (5e-10 N m on the unsaturated ~500 N m of
+paper-sim-ppc-earlier as its funnel closes, where r = 2 / (1 - xi^2) amplifies the
+velocity error's rounding), internal wrench <= 7e-9 N on ~3000 N. 1e-9 leaves that
+margin and still catches any difference of logic (a step off, a missed clip, a wrong
+noise sample move results by >= 1e-6).
+"""
+
+import dataclasses
+import functools
+
+import numpy as np
+import pytest
+
+cc = pytest.importorskip("coopmanip_core")
+
+from coopmanip.app.build import build_run  # noqa: E402
+from coopmanip.app.scenario import builtin_scenarios, load_scenario  # noqa: E402
+from coopmanip.app.specs import FailureSpec, FunnelSpec  # noqa: E402
+from coopmanip.errors import InputError  # noqa: E402
+from coopmanip.models.grasp import LoadDistribution  # noqa: E402
+from coopmanip.sim import compiled  # noqa: E402
+from coopmanip.sim.config import AgentFailure, SensorModel  # noqa: E402
+from coopmanip.sim.disturbances import FunctionDisturbance  # noqa: E402
+from coopmanip.sim.runner import simulate  # noqa: E402
+
+TOL = 1e-9  # see the module docstring
+PLANAR = "paper-exp-adaptive"  # two planar WidowX at 120 Hz: the cheap scene for short cases
+
+
+def _update(scn, **simulation):
+    return scn.model_copy(update={"simulation": scn.simulation.model_copy(update=simulation)})
+
+
+def run(name, duration, implementation, scenario=None, controller=None, v0=None, progress=None, **config):
+    """One run of a built-in scenario; ``scenario`` / ``controller`` update the scenario,
+    ``config`` the resolved SimulationConfig, ``v0(rs)`` the initial velocity."""
+    scn, text = load_scenario(name)
+    if scenario:
+        scn = _update(scn, **scenario)
+    if controller is not None:
+        scn = scn.model_copy(update={"controller": controller})
+    rs = build_run(scn, text)
+    cfg = dataclasses.replace(rs.config, duration=duration, implementation=implementation, **config)
+    return simulate(
+        rs.plant,
+        rs.controllers,
+        rs.q0,
+        rs.v0 if v0 is None else v0(rs),
+        cfg,
+        rs.disturbances,
+        rs.trajectory,
+        rs.distribution,
+        text,
+        progress,
+    )
+
+
+def both(name, duration, **kw):
+    return run(name, duration, "python", **kw), run(name, duration, "compiled", **kw)
+
+
+def close(got, want, what):
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape, (what, got.shape, want.shape)
+    if want.size == 0:
+        return
+    assert np.array_equal(np.isnan(got), np.isnan(want)), what
+    scale = max(1.0, float(np.nanmax(np.abs(want)))) if np.any(~np.isnan(want)) else 1.0
+    err = float(np.nanmax(np.abs(got - want))) if np.any(~np.isnan(want)) else 0.0
+    assert err <= TOL * scale, f"{what}: max diff {err:.3g} (scale {scale:.3g})"
+
+
+def same_events(got, want):
+    assert len(got) == len(want), ([e.message for e in got], [e.message for e in want])
+    for g, w in zip(got, want):
+        assert (g.kind, g.time, g.agent, g.quantity, g.message) == (w.kind, w.time, w.agent, w.quantity, w.message)
+        if w.value is None:
+            assert g.value is None, g
+        else:
+            assert abs(g.value - w.value) <= TOL * max(1.0, abs(w.value)), (g, w)
+
+
+def same_result(got, want):
+    """The whole result: rows, arrays, events, status, attributes."""
+    assert got.status == want.status
+    assert got.scenario == want.scenario
+    np.testing.assert_array_equal(got.time, want.time)
+    for name in ("object_position", "object_quat_wxyz", "object_twist", "internal_wrench", "constraint_residual"):
+        close(getattr(got, name), getattr(want, name), name)
+    for name in ("desired_position", "desired_quat_wxyz", "desired_twist"):
+        # The compiled run tabulates the trajectory with the vectorized closed forms
+        # (models.trajectory.sample_grid): equal to sample(t) to a few ulps of O(1) values.
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-14)
+    assert len(got.agents) == len(want.agents)
+    for i, (g, w) in enumerate(zip(got.agents, want.agents)):
+        for name in ("q", "dq", "tau_cmd", "tau", "wrench"):
+            close(getattr(g, name), getattr(w, name), f"agent {i} {name}")
+        assert list(g.controller) == list(w.controller), i
+        for name in w.controller:
+            close(g.controller[name], w.controller[name], f"agent {i} controller/{name}")
+        assert g.attrs.keys() == w.attrs.keys()
+        for k, v in w.attrs.items():
+            np.testing.assert_array_equal(g.attrs[k], v, err_msg=f"agent {i} attrs[{k}]")
+    same_events(got.events, want.events)
+    assert got.attrs["implementation"] == "compiled" and want.attrs["implementation"] == "python"
+    skip = {"wall_time_s", "implementation"}
+    assert {k: v for k, v in got.attrs.items() if k not in skip} == {
+        k: v for k, v in want.attrs.items() if k not in skip
+    }
+
+
+# --- the built-in scenarios ------------------------------------------------------------------
+
+
+@functools.cache
+def builtin_pair(name):
+    return both(name, 2.0)
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_builtin_scenario_matches_the_python_loop(name):
+    want, got = builtin_pair(name)
+    assert len(want.time) > 0
+    same_result(got, want)
+
+
+@pytest.mark.parametrize("name, t_stop", [("paper-exp-ppc", 0.225), ("paper-sim-ppc-earlier", 0.4565)])
+def test_controller_stops_where_the_python_loop_stops(name, t_stop):
+    want, got = builtin_pair(name)
+    assert got.status == want.status == "stopped"
+    stops = [e for e in got.events if e.kind == "controller_stop"]
+    assert len(stops) == 1 and stops[0].time == pytest.approx(t_stop, abs=1e-12)
+    assert stops[0].quantity.startswith("e_v[") and stops[0].value > 1.0
+
+
+def test_unsaturated_and_saturated_torques():
+    # paper-sim-ppc-earlier runs unsaturated: its commands exceed the 150 N m it records.
+    _, got = builtin_pair("paper-sim-ppc-earlier")
+    assert max(np.abs(a.tau).max() for a in got.agents) > 150.0
+    assert all(np.array_equal(a.tau, a.tau_cmd) for a in got.agents)
+    # Tight limits on the planar arms: clipped when saturating, recorded but not applied when not.
+    lim = [np.full(3, 0.4), np.full(3, 0.3)]
+    for saturate in (True, False):
+        want, got = both(PLANAR, 0.4, torque_limits=lim, saturate=saturate)
+        same_result(got, want)
+        over = [np.abs(a.tau_cmd) > l for a, l in zip(got.agents, lim)]
+        assert any(o.any() for o in over)
+        for a, l, o in zip(got.agents, lim, over):
+            np.testing.assert_array_equal(a.attrs["torque_limit"], l)
+            if saturate:
+                assert np.all(np.abs(a.tau) <= l) and np.array_equal(a.tau[~o], a.tau_cmd[~o])
+            else:
+                assert np.array_equal(a.tau, a.tau_cmd)
+
+
+# --- failures, sensors, drift, divergence ----------------------------------------------------------
+
+
+def test_limp_and_release_failures():
+    # Four UR5: agent 1 goes limp (announced: the others recompute J_Mi), agent 2 lets go (unannounced).
+    failures = [
+        FailureSpec(agent=1, time=0.1, mode="limp", announced=True),
+        FailureSpec(agent=2, time=0.15, mode="release", announced=False),
+    ]
+    want, got = both("paper-sim-adaptive", 0.25, scenario={"failures": failures})
+    same_result(got, want)
+    kinds = [(e.kind, e.agent, e.time) for e in got.events]
+    assert ("agent_failure", 1, 0.1) in kinds and ("agent_failure", 2, 0.15) in kinds
+    t = got.time
+    assert np.all(got.agents[1].tau[t >= 0.1] == 0) and np.all(got.agents[2].tau_cmd[t >= 0.15] == 0)
+    # A released grasp transmits nothing.
+    assert np.all(got.agents[2].wrench[t >= 0.15] == 0)
+
+
+@pytest.mark.parametrize(
+    "sensor",
+    [
+        SensorModel(
+            noise_q_std=2e-4, noise_dq_std=5e-3, encoder_resolution=0.0015339807878856412, delay_samples=1, seed=11
+        ),
+        SensorModel(noise_dq_std=1e-2, seed=5),
+        SensorModel(noise_q_std=1e-3, seed=2, delay_samples=1),
+    ],
+)
+def test_sensor_noise_quantization_and_delay(sensor):
+    # A failure half-way: the failed agent stops reading (and drawing noise) from then on.
+    want, got = both(PLANAR, 0.4, sensor=sensor, failures=(AgentFailure(1, 0.2, "limp"),))
+    same_result(got, want)
+    clean = run(PLANAR, 0.4, "compiled", failures=(AgentFailure(1, 0.2, "limp"),))
+    assert np.abs(got.agents[0].tau_cmd - clean.agents[0].tau_cmd).max() > 1e-6  # the sensors matter
+
+
+def test_noise_over_many_chunks():
+    # 4 UR5 at 1 kHz with noise on both readings: more control instants than one chunk.
+    sensor = SensorModel(noise_q_std=1e-5, noise_dq_std=1e-4, seed=3)
+    want, got = both("paper-sim-ppc", 1.2, sensor=sensor)
+    same_result(got, want)
+
+
+def test_constraint_drift_is_reported_once():
+    # Without the projection the welds open slowly (Baumgarte only): ~7e-12 after 0.3 s.
+    want, got = both(PLANAR, 0.3, project=False, drift_tolerance=3e-12)
+    same_result(got, want)
+    drift = [e for e in got.events if e.kind == "constraint_drift"]
+    assert len(drift) == 1 and drift[0].value > 3e-12 and 0 < drift[0].time < 0.3
+    assert got.constraint_residual[-1] > 3e-12  # still above: reported once
+
+
+def test_non_finite_state():
+    def v0(rs):
+        v = rs.v0.copy()
+        v[0] = 1e30
+        return v
+
+    limp = tuple(AgentFailure(i, 0.0) for i in range(2))
+    want, got = both(PLANAR, 0.05, v0=v0, failures=limp)
+    same_result(got, want)
+    assert got.status == "diverged" and got.events[-1].kind == "non_finite"
+
+
+def test_stop_at_the_first_control_instant():
+    # PPC funnels far tighter than the initial error: FunnelViolation from initialize at t = 0.
+    scn, _ = load_scenario("paper-exp-ppc")
+    tight = scn.controller.model_copy(update={"funnels_s": FunnelSpec(value=1e-9, decay=1.0, rho_inf=1e-9)})
+    want, got = both("paper-exp-ppc", 0.1, controller=tight)
+    same_result(got, want)
+    assert got.status == "stopped" and len(got.time) == 0
+    assert got.events[-1].kind == "controller_stop" and got.events[-1].time == 0.0
+
+
+def test_non_finite_torque_command():
+    def v0(rs):
+        v = rs.v0.copy()
+        v[rs.plant.v_slices[1]] = np.nan  # agent 1 reads NaN velocities: its command is NaN
+        return v
+
+    want, got = both(PLANAR, 0.05, v0=v0)
+    same_result(got, want)
+    e = got.events[-1]
+    assert (e.kind, e.agent, e.quantity, e.value) == ("controller_stop", 1, "tau_cmd", None)
+
+
+def test_semi_implicit_euler_and_the_other_laws():
+    from coopmanip.app.controllers import ComputedTorqueSpec, GravityCompensationSpec
+
+    want, got = both(PLANAR, 0.3, controller=ComputedTorqueSpec(kind="computed_torque"), scheme="semi_implicit_euler")
+    same_result(got, want)
+    assert list(got.agents[0].controller) == ["e", "u"]
+    spec = GravityCompensationSpec(
+        kind="gravity_compensation", internal_wrench=[[0.0, 0.0, 0.5, 0.0, 0.0, 0.0], [0.0, 0.0, -0.5, 0.0, 0.0, 0.0]]
+    )
+    failures = [FailureSpec(agent=0, time=0.15, mode="limp", announced=True)]
+    want, got = both(PLANAR, 0.3, controller=spec, scenario={"failures": failures})
+    same_result(got, want)
+
+
+def test_chunks_and_progress_do_not_change_the_run():
+    calls = []
+    a = run(PLANAR, 0.6, "compiled", progress=calls.append)
+    b = run(PLANAR, 0.6, "compiled")
+    np.testing.assert_array_equal(a.object_position, b.object_position)
+    np.testing.assert_array_equal(a.agents[0].tau, b.agents[0].tau)
+    assert calls[-1] == 1.0 and calls == sorted(calls) and len(calls) > 2
+
+
+def test_loop_is_exported():
+    assert compiled.available()[0]
+    assert cc.Loop is cc.loop.Loop
+
+
+# --- what the compiled loop refuses -----------------------------------------------------------------
+
+
+@functools.cache
+def _setup():
+    scn, text = load_scenario(PLANAR)
+    return build_run(scn, text)
+
+
+def _refused(match, controllers=None, disturbances=None, distribution=None, **config):
+    rs = _setup()
+    cfg = dataclasses.replace(rs.config, duration=0.05, **config)
+    with pytest.raises(InputError, match=match) as e:
+        compiled.simulate_compiled(
+            rs.plant,
+            rs.controllers if controllers is None else controllers,
+            rs.q0,
+            rs.v0,
+            cfg,
+            rs.disturbances if disturbances is None else disturbances,
+            rs.trajectory,
+            rs.distribution if distribution is None else distribution,
+        )
+    msg = str(e.value)
+    assert "\n" not in msg and 'implementation = "python"' in msg
+
+
+def test_refuses_plain_function_controllers():
+    zero = [lambda t, q, dq: np.zeros(len(q))] * 2
+    _refused("controller .*function.* has no compiled form", controllers=zero, implementation="compiled")
+
+
+def test_refuses_user_disturbances():
+    d = [FunctionDisturbance(obj=lambda t, q, v: np.zeros(6))]
+    _refused("FunctionDisturbance has no compiled form", disturbances=d, implementation="compiled")
+
+
+def test_refuses_the_mujoco_backend():
+    _refused('backend "mujoco"', backend="mujoco", implementation="python")
+
+
+def test_refuses_anisotropic_J_star():
+    rs = _setup()
+    offs = [g.p_EO_O for g in rs.grasps]
+    aniso = LoadDistribution.create([1.0, 1.0], [np.diag([1.0, 2.0, 3.0])] * 2, offs, "erhart_hirche")
+    _refused("isotropic J\\*", distribution=aniso, implementation="compiled")
+
+
+# --- no heap allocation per step --------------------------------------------------------------------
+
+ALLOC_CHILD = r"""
+import ctypes, dataclasses, numpy as np
+import pinocchio
+import coopmanip_core as cc
+from coopmanip.app.build import build_run
+from coopmanip.app.scenario import load_scenario
+from coopmanip.sim.compiled import build_loop
+from coopmanip.sim.config import SensorModel
+lib = ctypes.CDLL(None)
+lib.alloc_count_stop.restype = ctypes.c_long
+
+def counted(f):
+    lib.alloc_count_start(); f(); return lib.alloc_count_stop()
+
+out = []
+cases = [
+    ("paper-sim-adaptive", {}),  # 4 UR5, adaptive with delta, the paper's disturbances, 1 kHz
+    ("paper-sim-ppc", {}),
+    ("paper-exp-adaptive", {"sensor": SensorModel(1e-4, 1e-3, 1e-3, 1, 3)}),  # noise, encoder, delay
+]
+for name, changes in cases:
+    rs = build_run(*load_scenario(name))
+    cfg = dataclasses.replace(rs.config, duration=0.5, implementation="compiled", log_every=1, **changes)
+    loop, noise, _ = build_loop(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.distribution)
+    noise.provide(loop, 0, cfg.n_steps)
+    loop.run(3)  # initialize, first steps
+    n1 = counted(lambda: loop.run(1))
+    n101 = counted(lambda: loop.run(101))
+    assert not loop.ended and not loop.events, loop.events
+    plant = cc.plant_from_python(rs.plant); pd = plant.create_data()
+    tau = np.zeros(rs.plant.model.nv)
+    cc._core._constraint_dynamics_n(plant, pd, rs.q0, rs.v0, tau, 3)  # warm up
+    b1 = counted(lambda: cc._core._constraint_dynamics_n(plant, pd, rs.q0, rs.v0, tau, 1))
+    b101 = counted(lambda: cc._core._constraint_dynamics_n(plant, pd, rs.q0, rs.v0, tau, 101))
+    out.append(((n101 - n1) / 100, (b101 - b1) / 100))
+print("LOOP_ALLOCS", out)
+"""
+
+
+def test_loop_step_does_not_allocate(tmp_path):
+    """Heap allocations per loop step (control, sensors, plant step, logging) beyond the four
+    dynamics evaluations of Pinocchio's constraintDynamics (which allocates internally, as
+    under the Python reference; see test_core_alloc.py): none."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from test_core_alloc import SHIM
+
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler for the malloc-counting shim")
+    src = tmp_path / "count.c"
+    src.write_text(SHIM)
+    so = tmp_path / "libcount.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O1", "-o", str(so), str(src)], check=True)
+    env = dict(os.environ, LD_PRELOAD=str(so))
+    r = subprocess.run([sys.executable, "-c", ALLOC_CHILD], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("LOOP_ALLOCS")][0]
+    allocs = eval(line.split(" ", 1)[1])
+    assert [loop - 4 * bare for loop, bare in allocs] == [0.0] * len(allocs), allocs  # RK4: 4 evaluations
