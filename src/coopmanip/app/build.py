@@ -95,23 +95,48 @@ def _disturbances(spec: DisturbanceSpec, n: int, k: int) -> _Disturbances:
     return _Disturbances(plant, deltas, {"dbar_i": [dbar_i.copy() for _ in range(n)], "dbar_O": dbar_O.copy()})
 
 
-def build_run(scn: Scenario, text: str = "") -> RunSetup:
-    """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages."""
-    n = len(scn.arms)
+def _load_arms(scn: Scenario) -> tuple[list[ArmModel], list[Grasp], list[ArmTruth]]:
+    """The nominal arms, their grasps and how the true arms differ; one task space for all."""
     arms = []
     for i, a in enumerate(scn.arms):
         try:
             arms.append(load_arm(a.robot, a.base.se3(), a.ee_frame))
         except ValueError as e:  # UnknownRobotError, a URDF without the named frame
             raise ScenarioError(f"arms[{i}].robot: {e}") from None
+    if any(a.task.rows != arms[0].task.rows for a in arms):
+        raise ScenarioError("arms: all arms must share one task space (do not mix planar and spatial arms)")
     grasps = [Grasp(a.grasp.se3().inverse()) for a in scn.arms]
     truths = [
         ArmTruth(a.truth.link_mass_scale, a.truth.viscous_friction, a.truth.coulomb_friction, armature=a.truth.armature)
         for a in scn.arms
     ]
-    task = arms[0].task
-    if any(a.task.rows != task.rows for a in arms):
-        raise ScenarioError("arms: all arms must share one task space (do not mix planar and spatial arms)")
+    return arms, grasps, truths
+
+
+def _implementation(scn: Scenario) -> tuple[str | None, list[str]]:
+    """The loop's implementation when the scenario leaves it open (else None), and the warning to give."""
+    sim = scn.simulation
+    ok, why = compiled.available()
+    if sim.implementation is None:  # the compiled core when it can run this, else the reference
+        warnings = (
+            []
+            if ok
+            else [
+                f"running the Python implementation: the compiled core is unavailable ({why}); {compiled.MISSING_HINT}"
+            ]
+        )
+        return ("compiled" if ok and sim.backend == "pinocchio" else "python"), warnings
+    if sim.implementation == "compiled" and not ok:
+        raise ScenarioError(
+            f'simulation.implementation = "compiled": {why}; {compiled.MISSING_HINT}, or set implementation = "python"'
+        )
+    return None, []
+
+
+def build_run(scn: Scenario, text: str = "") -> RunSetup:
+    """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages."""
+    n = len(scn.arms)
+    arms, grasps, truths = _load_arms(scn)
     obj_true = scn.object.to_domain()
     obj_nom = scn.object.nominal_domain(obj_true)
     offs = [g.p_EO_O for g in grasps]
@@ -124,7 +149,7 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
     q0, v0 = consistent_state(plant, X_WO0, None, q0_guess)
 
     sim = scn.simulation
-    dist = _disturbances(sim.disturbances, n, task.dim)
+    dist = _disturbances(sim.disturbances, n, arms[0].task.dim)
     limits = _limits(scn, arms)
     announced = [(f.time, f.agent) for f in sim.failures if f.announced]
     c = scn.controller
@@ -142,29 +167,11 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
 
     controllers = [
         c.build(
-            AgentSetup(
-                context(i, arm, obj_nom),
-                functools.partial(true_context, i, arm),
-                dist.deltas[i],
-                sim.duration,
-            )
+            AgentSetup(context(i, arm, obj_nom), functools.partial(true_context, i, arm), dist.deltas[i], sim.duration)
         )
         for i, arm in enumerate(arms)
     ]
-    warnings = []
-    implementation = None
-    if sim.implementation is None:  # the compiled core when it can run this, else the reference
-        ok, why = compiled.available()
-        implementation = "compiled" if ok and sim.backend == "pinocchio" else "python"
-        if not ok:
-            warnings.append(
-                f"running the Python implementation: the compiled core is unavailable ({why}); {compiled.MISSING_HINT}"
-            )
-    elif sim.implementation == "compiled" and not compiled.available()[0]:
-        raise ScenarioError(
-            f'simulation.implementation = "compiled": {compiled.available()[1]}; '
-            f'{compiled.MISSING_HINT}, or set implementation = "python"'
-        )
+    implementation, warnings = _implementation(scn)
     config = sim.to_domain(limits, implementation)
     try:
         config.validate(plant)
