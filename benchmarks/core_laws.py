@@ -34,14 +34,7 @@ import time
 import numpy as np
 import pinocchio  # noqa: F401  (before coopmanip_core: libpinocchio_default.so)
 
-from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains, PaperDelta
-from coopmanip.control.base import AgentContext
-from coopmanip.control.ppc import PPCController, paper_ppc_gains
-from coopmanip.models.grasp import LoadDistribution
-from coopmanip.models.layouts import paper_four_ur5
-from coopmanip.models.trajectory import paper_simulation_trajectory
 from coopmanip.sim.config import SimulationConfig
-from coopmanip.sim.plant import build_plant, consistent_state
 from coopmanip.sim.runner import simulate
 
 try:
@@ -50,34 +43,12 @@ try:
 except ImportError as e:  # pragma: no cover
     raise SystemExit(f"coopmanip_core with the compiled laws is not importable ({e}); build core/ first") from e
 
+# The same layout and laws as benchmarks/controller_step.py (run from this folder).
+from controller_step import factories, setup  # noqa: E402
+
 TARGET_US = {"adaptive": 8.0, "ppc": 3.0}
 RUN_S = 0.25
 DT = 1e-3
-
-
-def setup():
-    L = paper_four_ur5()
-    offs = [g.p_EO_O for g in L.grasps]
-    dist = LoadDistribution.create([1] * 4, [0.6, 0.4, 0.75, 0.25], offs)
-    plant = build_plant(L.arms, L.grasps, L.obj)
-    q0, v0 = consistent_state(plant, L.X_WO)
-    return L, offs, dist, plant, q0, v0
-
-
-def factories(L, offs, dist):
-    """name -> (make(i) -> Python controller, trajectory); the laws of benchmarks/controller_step.py."""
-    tr_a = paper_simulation_trajectory(np.pi / 6)
-    tr_p = paper_simulation_trajectory(np.pi / 9)
-    ag = AdaptiveGains(k_p=[5, 5, 2], k_zeta=3, K_v=400, delta=PaperDelta(0.5, 0.3, 0.7, 0.1))
-    pg = paper_ppc_gains(L.arms[0].task)
-
-    def ctx(i, traj):
-        return AgentContext(i, L.arms[i], L.grasps[i], offs, dist, L.obj, trajectory=traj)
-
-    return {
-        "adaptive": (lambda i: AdaptiveController(ctx(i, tr_a), ag), tr_a),
-        "ppc": (lambda i: PPCController(ctx(i, tr_p), pg), tr_p),
-    }
 
 
 def record_states(plant, q0, v0, dist, make, traj):
