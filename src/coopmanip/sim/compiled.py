@@ -29,20 +29,20 @@ Python loop, the Python controller objects are left in their initial state
 from __future__ import annotations
 
 import functools
-import logging
 import math
 import time as _time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..conventions import quat_from_matrix
 from ..errors import InputError
 from ..io.results import AgentRecord, Event, SimulationResult
 from ..models.grasp import LoadDistribution, distribution_matrix
 from ..models.trajectory import sample_grid
 from .agents import torque_limits
 from .config import AgentFailure, SimulationConfig
+from .events import log_event
+from .recorder import agent_attrs, run_attrs
 
 __all__ = ["available", "build_loop", "simulate_compiled", "MISSING_HINT"]
 
@@ -50,7 +50,6 @@ __all__ = ["available", "build_loop", "simulate_compiled", "MISSING_HINT"]
 MISSING_HINT = "install the compiled core with `make core` (C++ compiler and PyPI needed)"
 
 #: The Python loop's event logger (sim/events.py): the compiled loop reports there too.
-_events_log = logging.getLogger("coopmanip.sim.events")
 
 _FIX = 'use implementation = "python"'
 
@@ -201,31 +200,6 @@ class _SensorNoise:
 # --- the run -------------------------------------------------------------------------------
 
 
-def _report(e: Event) -> None:
-    """Log an event as :class:`~coopmanip.sim.events.EventLog` does."""
-    if e.kind in ("agent_failure", "constraint_drift"):
-        _events_log.warning(e.message)
-    elif e.kind == "non_finite":
-        _events_log.error(e.message)
-    else:
-        _events_log.error("run stopped: %s", e.message)
-
-
-def _agent_attrs(plant, i: int, limit: np.ndarray) -> dict:
-    """The per-agent attributes of :meth:`~coopmanip.sim.recorder.Recorder.finish`."""
-    arm, g = plant.arms[i], plant.grasps[i]
-    return {
-        "robot": arm.name,
-        "ee_frame": arm.ee_frame,
-        "base_position": np.array(arm.X_WB.translation),
-        "base_quat_wxyz": quat_from_matrix(arm.X_WB.rotation),
-        "grasp_position": np.array(g.X_EO.translation),
-        "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
-        "torque_limit": np.asarray(limit, dtype=float),
-        "urdf_effort_limit": arm.effort_limit,
-    }
-
-
 def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbances=(), distribution=None):
     """``(loop, noise, limits)``: the ``coopmanip_core.Loop`` of a run, the provider of its
     sensor noise (``noise.provide(loop, k, n)`` before ``loop.run(n)`` from step ``k``) and the
@@ -309,7 +283,7 @@ def simulate_compiled(
         loop.run(n)
         evs = loop.events
         for e in evs[reported:]:
-            _report(_event(e))
+            log_event(_event(e))
         reported = len(evs)
         if progress is not None and not loop.ended:
             progress(loop.k / n_steps)
@@ -333,18 +307,10 @@ def _result(plant, loop, config: SimulationConfig, trajectory, scenario: str, wa
         g = sample_grid(trajectory, t)
         pd, quatd, twistd = g.p, g.quat, g.v
     agents = [
-        AgentRecord(a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], _agent_attrs(plant, i, lim))
+        AgentRecord(a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], agent_attrs(plant, i, lim))
         for i, (a, lim) in enumerate(zip(L["agents"], limits))
     ]
-    attrs = {
-        "wall_time_s": wall,
-        "dt": config.dt,
-        "control_period_s": config.control_every() * config.dt,
-        "scheme": config.scheme,
-        "backend": "pinocchio",
-        "implementation": "compiled",
-        "task_coordinates": ",".join(plant.arms[0].task.coordinate_names),
-    }
+    attrs = run_attrs(plant, config, wall, "pinocchio", "compiled")
     return SimulationResult(
         t,
         L["position"],

@@ -7,9 +7,19 @@ import logging
 from ..io.results import Event
 from .config import AgentFailure
 
-__all__ = ["EventLog"]
+__all__ = ["EventLog", "log_event"]
 
 log = logging.getLogger(__name__)
+
+
+def log_event(e: Event) -> None:
+    """Log an event as it is recorded: failures and drift as warnings, stops and NaNs as errors."""
+    if e.kind in ("agent_failure", "constraint_drift"):
+        log.warning(e.message)
+    elif e.kind == "non_finite":
+        log.error(e.message)
+    else:
+        log.error("run stopped: %s", e.message)
 
 
 class EventLog:
@@ -20,24 +30,23 @@ class EventLog:
         self.drift_tolerance = drift_tolerance
         self.drifting = False
 
+    def add(self, event: Event) -> None:
+        log_event(event)
+        self.events.append(event)
+
     def failure(self, f: AgentFailure, t: float) -> None:
-        msg = f"agent {f.agent} failed ({f.mode}) at t = {t:.4f} s"
-        log.warning(msg)
-        self.events.append(Event(t, "agent_failure", msg, f.agent))
+        self.add(Event(t, "agent_failure", f"agent {f.agent} failed ({f.mode}) at t = {t:.4f} s", f.agent))
 
     def stop(self, event: Event) -> None:
-        log.error("run stopped: %s", event.message)
-        self.events.append(event)
+        self.add(event)
 
     def non_finite(self, t: float, detail: str = "") -> None:
         msg = f"non-finite plant state at t = {t:.4f} s" + (f" ({detail})" if detail else "")
-        log.error(msg)
-        self.events.append(Event(t, "non_finite", msg))
+        self.add(Event(t, "non_finite", msg))
 
     def residual(self, t: float, value: float) -> None:
         """Report the first logged constraint residual above the tolerance (m or rad)."""
         if value > self.drift_tolerance and not self.drifting:
             self.drifting = True
             msg = f"constraint residual {value:.3g} exceeds {self.drift_tolerance:g} at t = {t:.4f} s"
-            log.warning(msg)
-            self.events.append(Event(t, "constraint_drift", msg, -1, value))
+            self.add(Event(t, "constraint_drift", msg, -1, value))

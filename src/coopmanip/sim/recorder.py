@@ -13,7 +13,35 @@ from .config import SimulationConfig
 from .engines import Engine, EngineStep
 from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist
 
-__all__ = ["Recorder"]
+__all__ = ["Recorder", "agent_attrs", "run_attrs"]
+
+
+def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
+    """Agent ``i``'s attributes in a result: robot, frames, base and grasp poses, torque limits."""
+    arm, g = plant.arms[i], plant.grasps[i]
+    return {
+        "robot": arm.name,
+        "ee_frame": arm.ee_frame,
+        "base_position": np.array(arm.X_WB.translation),
+        "base_quat_wxyz": quat_from_matrix(arm.X_WB.rotation),
+        "grasp_position": np.array(g.X_EO.translation),
+        "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
+        "torque_limit": np.asarray(limit, dtype=float),
+        "urdf_effort_limit": arm.effort_limit,
+    }
+
+
+def run_attrs(plant: PlantModel, config: SimulationConfig, wall_s: float, backend: str, implementation: str) -> dict:
+    """A result's root attributes: wall time, steps, scheme, engine, implementation, task coordinates."""
+    return {
+        "wall_time_s": wall_s,
+        "dt": config.dt,
+        "control_period_s": config.control_every() * config.dt,
+        "scheme": config.scheme,
+        "backend": backend,
+        "implementation": implementation,
+        "task_coordinates": ",".join(plant.arms[0].task.coordinate_names),
+    }
 
 
 class Recorder:
@@ -84,19 +112,6 @@ class Recorder:
         self.n += 1
         return float(self.res[k])
 
-    def _agent_attrs(self, i: int, limit: np.ndarray) -> dict:
-        arm, g = self.plant.arms[i], self.plant.grasps[i]
-        return {
-            "robot": arm.name,
-            "ee_frame": arm.ee_frame,
-            "base_position": np.array(arm.X_WB.translation),
-            "base_quat_wxyz": quat_from_matrix(arm.X_WB.rotation),
-            "grasp_position": np.array(g.X_EO.translation),
-            "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
-            "torque_limit": np.asarray(limit, dtype=float),
-            "urdf_effort_limit": arm.effort_limit,
-        }
-
     def finish(
         self,
         status: str,
@@ -117,19 +132,11 @@ class Recorder:
                 a["tau"][:n],
                 a["wrench"][:n],
                 {k: v[:n] for k, v in self.internals[i].items()},
-                self._agent_attrs(i, limits[i]),
+                agent_attrs(self.plant, i, limits[i]),
             )
             for i, a in enumerate(self.agents)
         ]
-        attrs = {
-            "wall_time_s": wall_s,
-            "dt": config.dt,
-            "control_period_s": config.control_every() * config.dt,
-            "scheme": config.scheme,
-            "backend": engine.name,
-            "implementation": "python",
-            "task_coordinates": ",".join(self.plant.arms[0].task.coordinate_names),
-        } | engine.versions
+        attrs = run_attrs(self.plant, config, wall_s, engine.name, "python") | engine.versions
         return SimulationResult(
             self.time[:n],
             self.p[:n],
