@@ -66,6 +66,7 @@ find_package(nanobind CONFIG REQUIRED)
 add_library(coopmanip_cpp STATIC
   src/arm.cpp
   src/plant.cpp
+  src/blockwise.cpp
   src/integrate.cpp
   src/disturbances.cpp
   src/serialization.cpp) # Boost.Serialization (loadFromString) alone in its own unit

@@ -215,11 +215,7 @@ def test_earlier_ppc_is_overlaid_in_another_colour():
     earlier.agents[0].controller["e_s"] *= 0.5
     fig = viz.make_ppc_figures(r, earlier=earlier)["pose_errors"]
     for j, ax in enumerate(visible_axes(fig)):
-        mine = [
-            ln
-            for ln in ax.get_lines()
-            if ln.get_label() and "earlier" not in ln.get_label() and ln.get_label().startswith("$e_")
-        ]
+        mine = [ln for ln in ax.get_lines() if ln.get_gid() == "agent0"]
         theirs = [ln for ln in ax.get_lines() if "earlier PPC" in ln.get_label() and ln.get_label().startswith("$e_")]
         assert len(mine) == 1 and len(theirs) == 1
         np.testing.assert_array_equal(theirs[0].get_ydata(), earlier.agents[0].controller["e_s"][:, j])
@@ -295,7 +291,7 @@ def test_generic_figures_without_a_desired_trajectory(tmp_path):
     r.desired_position[:] = np.nan
     r.desired_quat_wxyz[:] = np.nan
     files = viz.generic_figures(r, tmp_path, "plain")
-    check_files(files, ["plain_pose", "plain_torques"])
+    check_files(files, ["plain_pose", "plain_internal_wrench", "plain_joints", "plain_torques"])
 
 
 def test_real_planar_run_through_hdf5(tmp_path):
@@ -324,16 +320,27 @@ def test_real_planar_run_through_hdf5(tmp_path):
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.3, log_every=5), trajectory=traj, distribution=dist)
     r = SimulationResult.load(r.save(tmp_path / "run.h5"))
     files = viz.generic_figures(r, tmp_path / "figs", "run")
-    check_files(files, ["run_pose", "run_torques", "run_adaptive_errors", "run_adaptive_adaptation"])
+    check_files(
+        files,
+        [
+            "run_pose",
+            "run_internal_wrench",
+            "run_joints",
+            "run_torques",
+            "run_adaptive_errors",
+            "run_adaptive_adaptation",
+        ],
+    )
     # The experiment's limits 3 / 1.25 / 1.25 N m come from the run's attributes.
     figs = viz.make_experiment_figures(r, "adaptive")
     for ax in visible_axes(figs["torques"]):
         assert limit_values(ax) == [-3.0, -1.25, 1.25, 3.0]
     # Planar view: position errors x and z only, the pitch component of e_eps, three twist components.
     ax_p, _, ax_eps, ax_v = visible_axes(figs["errors"])
-    assert [ln.get_label() for ln in ax_p.get_lines() if ln.get_label().startswith("$")] == ["$e_{p,x}$", "$e_{p,z}$"]
+    assert [ln.get_label() for ln in ax_p.get_lines() if ln.get_gid() == "agent0"] == ["$e_{p,x}$", "$e_{p,z}$"]
     np.testing.assert_array_equal(ax_eps.get_lines()[0].get_ydata(), r.agents[0].controller["e_zeta"][:, 2])
-    assert len([ln for ln in ax_v.get_lines() if ln.get_label().startswith("$")]) == 3
+    assert len([ln for ln in ax_v.get_lines() if ln.get_gid() == "agent0"]) == 3
+    assert len([ln for ln in ax_v.get_lines() if ln.get_gid() == "agent1"]) == 3  # every agent drawn
 
 
 def test_no_pyplot_and_no_printing(tmp_path):
@@ -373,14 +380,15 @@ def test_scenario_figures_follow_the_scenario(tmp_path, monkeypatch):
     ad, pp = synthetic("adaptive", T=40), synthetic("ppc", T=40)
     stems = lambda files: sorted({f.stem for f in files})  # noqa: E731
     assert viz.scenario_figures(ad, tmp_path, **scn("none", "adaptive")) == []
-    assert stems(viz.scenario_figures(ad, tmp_path / "a", **scn("auto", "adaptive"))) == [
-        "s_adaptation",
-        "s_errors",
-        "s_torques",
-    ]
-    assert stems(viz.scenario_figures(pp, tmp_path / "b", **scn("experiment", "ppc"))) == ["s_errors", "s_torques"]
+    state = ["s_internal_wrench", "s_joints", "s_pose"]  # in every set
+    assert stems(viz.scenario_figures(ad, tmp_path / "a", **scn("auto", "adaptive"))) == sorted(
+        ["s_adaptation", "s_errors", "s_torques", *state]
+    )
+    assert stems(viz.scenario_figures(pp, tmp_path / "b", **scn("experiment", "ppc"))) == sorted(
+        ["s_errors", "s_torques", *state]
+    )
     # Truth of the wrong size: drawn anyway, with the estimates' norms.
     files = viz.scenario_figures(ad, tmp_path / "c", **scn("adaptive", "adaptive"), true_params={"theta_O": np.ones(3)})
-    assert len(files) == 6
+    assert len(files) == 12
     # Asked for PPC figures of an adaptive run: the generic set.
     assert "s_pose" in stems(viz.scenario_figures(ad, tmp_path / "d", **scn("ppc", "adaptive")))

@@ -33,10 +33,12 @@ namespace
   {
     if (s == "rk4")
       return Scheme::RK4;
+    if (s == "rk3")
+      return Scheme::RK3;
     if (s == "semi_implicit_euler")
       return Scheme::SemiImplicitEuler;
     throw std::invalid_argument(
-      "integration scheme '" + s + "' unknown; use one of rk4, semi_implicit_euler");
+      "integration scheme '" + s + "' unknown; use one of rk4, rk3, semi_implicit_euler");
   }
 
   ObjectNorm objectNormFromString(const std::string & s)
@@ -210,16 +212,17 @@ NB_MODULE(_core, m)
          std::vector<Vector3d> p_EO_O, std::vector<int> q_start, std::vector<int> v_start,
          std::size_t object_joint, int object_q, int object_v, std::vector<std::size_t> ee_frames,
          const std::vector<GraspConstraint> & constraints, VectorXd viscous, VectorXd coulomb,
-         VectorXd coulomb_smoothing) {
+         VectorXd coulomb_smoothing, bool blockwise) {
         new (self) PlantModel(
           modelFromString(model_string), std::move(arms), std::move(p_EO_O), std::move(q_start),
           std::move(v_start), object_joint, object_q, object_v,
           std::vector<pinocchio::FrameIndex>(ee_frames.begin(), ee_frames.end()), constraints,
-          std::move(viscous), std::move(coulomb), std::move(coulomb_smoothing));
+          std::move(viscous), std::move(coulomb), std::move(coulomb_smoothing), blockwise);
       },
       "model_string"_a, "arms"_a, "p_EO_O"_a, "q_start"_a, "v_start"_a, "object_joint"_a,
       "object_q"_a, "object_v"_a, "ee_frames"_a, "constraints"_a, "viscous"_a, "coulomb"_a,
-      "coulomb_smoothing"_a)
+      "coulomb_smoothing"_a, "blockwise"_a = true)
+    .def_ro("blockwise", &PlantModel::blockwise, "true when the chain is solved block-wise (else constraintDynamics)")
     .def_prop_ro("nq", [](const PlantModel & p) { return p.model.nq; })
     .def_prop_ro("nv", [](const PlantModel & p) { return p.model.nv; })
     .def_prop_ro("n_agents", &PlantModel::nAgents)
@@ -375,7 +378,8 @@ NB_MODULE(_core, m)
     "_constraint_dynamics_n",
     [](const PlantModel & p, PlantData & d, const VectorXd & q, const VectorXd & v,
        const VectorXd & tau, int n) {
-      // Pinocchio's constraintDynamics alone, on the active grasps (no friction, no wrenches).
+      // The plant's chain solve alone (block-wise or constraintDynamics, as the plant was
+      // built), on the active grasps (no friction, no wrenches).
       for (int k = 0; k < n; ++k)
         constrainedAcceleration(p, d, q, v, tau);
     },

@@ -54,6 +54,20 @@ namespace coopmanip
       data.dq_stage = h * data.v_next;
       pinocchio::integrate(m, q, data.dq_stage, data.q_next);
     }
+    else if (scheme == Scheme::RK3)
+    {
+      // Kutta's third order; same expressions, same evaluation order as the Python reference.
+      const double hh = 0.5 * h;
+      data.v2 = v + hh * a1;
+      data.dq = hh * v;
+      stage(plant, data, forcing, t + 0.5 * h, q, data.dq, data.v2, data.a2);
+      data.v3 = v + h * (2.0 * data.a2 - a1);
+      data.dq = h * (2.0 * data.v2 - v);
+      stage(plant, data, forcing, t + h, q, data.dq, data.v3, data.a3);
+      data.dq_stage = (h / 6.0) * (v + 4.0 * data.v2 + data.v3);
+      pinocchio::integrate(m, q, data.dq_stage, data.q_next);
+      data.v_next = v + (h / 6.0) * (a1 + 4.0 * data.a2 + data.a3);
+    }
     else
     {
       // Same expressions, same evaluation order as the Python reference.

@@ -30,9 +30,11 @@ namespace
   {
     if (s == "rk4")
       return Scheme::RK4;
+    if (s == "rk3")
+      return Scheme::RK3;
     if (s == "semi_implicit_euler")
       return Scheme::SemiImplicitEuler;
-    throw std::invalid_argument("integration scheme '" + s + "' unknown; use one of rk4, semi_implicit_euler");
+    throw std::invalid_argument("integration scheme '" + s + "' unknown; use one of rk4, rk3, semi_implicit_euler");
   }
 
   FailureMode modeFromString(const std::string & s)

@@ -191,6 +191,19 @@ namespace pinocchio
       typename Scalar,
       int Options,
       template<typename, int> class JointCollectionTpl,
+      typename ConfigVectorType,
+      typename TangentVectorType>
+    const typename DataTpl<Scalar, Options, JointCollectionTpl>::TangentVectorType &
+    nonLinearEffects(
+      const ModelTpl<Scalar, Options, JointCollectionTpl> & model,
+      DataTpl<Scalar, Options, JointCollectionTpl> & data,
+      const Eigen::MatrixBase<ConfigVectorType> & q,
+      const Eigen::MatrixBase<TangentVectorType> & v);
+
+    template<
+      typename Scalar,
+      int Options,
+      template<typename, int> class JointCollectionTpl,
       typename ConfigVectorType>
     void forwardKinematics(
       const ModelTpl<Scalar, Options, JointCollectionTpl> & model,
@@ -249,6 +262,9 @@ namespace pinocchio
       const Model &, Data &, const Eigen::MatrixBase<RefC> &);
     extern template const context::Matrix6xs & computeJointJacobiansTimeVariation<
       context::Scalar, context::Options, JointCollectionDefaultTpl, RefC, RefC>(
+      const Model &, Data &, const Eigen::MatrixBase<RefC> &, const Eigen::MatrixBase<RefC> &);
+    extern template const context::VectorXs &
+    nonLinearEffects<context::Scalar, context::Options, JointCollectionDefaultTpl, RefC, RefC>(
       const Model &, Data &, const Eigen::MatrixBase<RefC> &, const Eigen::MatrixBase<RefC> &);
     extern template void
     forwardKinematics<context::Scalar, context::Options, JointCollectionDefaultTpl, RefC>(

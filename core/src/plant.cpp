@@ -1,5 +1,6 @@
 // Mirror of coopmanip/sim/plant.py (see include/coopmanip/plant.hpp).
 #include "coopmanip/plant.hpp"
+#include "coopmanip/blockwise.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -79,7 +80,8 @@ namespace coopmanip
     const std::vector<GraspConstraint> & constraints_,
     VectorXd viscous_,
     VectorXd coulomb_,
-    VectorXd coulomb_smoothing_)
+    VectorXd coulomb_smoothing_,
+    bool blockwise_)
   : model(model_)
   , arms(std::move(arms_))
   , p_EO_O(std::move(p_EO_O_))
@@ -128,6 +130,21 @@ namespace coopmanip
         RigidConstraintModel::BaumgarteCorrectorParameters(c.Kp, c.Kd));
       constraints.push_back(cm);
     }
+    for (std::size_t i = 0; i < N; ++i)
+    {
+      const std::vector<pinocchio::JointIndex> & sup = model.supports[constraints[i].joint1_id];
+      std::vector<int> off;
+      for (pinocchio::JointIndex j = 1; j < static_cast<pinocchio::JointIndex>(model.njoints); ++j)
+      {
+        const int c0 = model.idx_vs[j] - v_start[i];
+        if (c0 < 0 || c0 >= arms[i].nv() || std::find(sup.begin(), sup.end(), j) != sup.end())
+          continue;
+        for (int c = c0; c < c0 + model.nvs[j]; ++c)
+          off.push_back(c);
+      }
+      off_support.push_back(off);
+    }
+    blockwise = blockwise_ && blockwiseEligible(*this);
   }
 
   ProximalSettings PlantModel::proximalSettings() const
@@ -167,6 +184,7 @@ namespace coopmanip
       q_arm.push_back(VectorXd::Zero(arm.nq()));
       d_arm.push_back(VectorXd::Zero(arm.task.dim()));
       jt_arm.push_back(VectorXd::Zero(arm.nv()));
+      blockwise.arms.emplace_back(arm.nv());
     }
     setActiveGrasps(plant, *this, std::vector<bool>(static_cast<std::size_t>(N), true));
   }
@@ -235,6 +253,11 @@ namespace coopmanip
       }
       else
         t.segment<6>(plant.object_v).setZero();
+      // The block-wise solve falls back to Pinocchio's KKT factorization where an arm's
+      // block is not positive definite (a singular arm), which constraintDynamics
+      // handles as well as it can.
+      if (plant.blockwise && blockwiseDynamics(plant, data, q, v, t))
+        return R;
       pinocchio::constraintDynamics(
         plant.model, data.pin_data, q, v, t, data.active_models, data.active_datas, data.prox);
       return R;
@@ -314,6 +337,11 @@ namespace coopmanip
     checkSize(v.size(), plant.model.nv, "v");
     if (data.active_models.empty())
       return;
+    if (plant.blockwise)
+    {
+      blockwiseProjection(plant, data, q, v, tol, max_iter);
+      return;
+    }
     bool factored = false;
     for (int it = 0; it < max_iter; ++it)
     {

@@ -5,7 +5,8 @@ that diverged (its results are still written, the event is printed); 2 bad
 input (scenario, robot, grasp, funnel, output folder: one line
 ``coopmanip: error: ...`` naming the field and the fix, nothing left
 behind); 3 an internal error (a bug: one line without ``-v``, the traceback
-with it); 130 interrupted.
+with it); 130 interrupted (Ctrl-C or SIGTERM; ``run`` keeps what it
+simulated, status "interrupted"). A closed stdout pipe ends quietly.
 """
 
 from __future__ import annotations
@@ -13,15 +14,20 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
+import os
+import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from . import __version__
 from .errors import InputError
-from .io.outputs import BadInput, commit_output, discard_output, prepare_output
+from .io.outputs import BadInput, clean_output, commit_output, discard_output, prepare_output, stale_partials
 
 EXIT_RUN_STOPPED = 1
 EXIT_BAD_INPUT = 2
@@ -38,23 +44,44 @@ def _err(msg: str) -> int:
 
 
 class Progress:
-    """A one-line progress bar on a terminal (stderr); silent otherwise."""
+    """A progress bar with elapsed time and ETA on a terminal (stderr, ``rich``); silent otherwise.
 
-    def __init__(self, label: str):
+    Called with the simulated fraction (0..1); :meth:`close` ends the bar
+    (also when the run stops early or is interrupted).
+    """
+
+    def __init__(self, label: str, enabled: bool = True):
         self.label = label
-        self.tty = sys.stderr.isatty()
-        self.last = -1
+        self.tty = enabled and sys.stderr.isatty()
+        self._bar: Any = None  # rich.progress.Progress, imported on the first call on a terminal
+        self._task: Any = None
 
     def __call__(self, frac: float) -> None:
         if not self.tty:
             return
-        pct = int(frac * 100)
-        if pct != self.last:
-            self.last = pct
-            bar = "#" * (pct // 4)
-            print(f"\r{self.label} [{bar:<25}] {pct:3d}%", end="", file=sys.stderr, flush=True)
-            if pct >= 100:
-                print(file=sys.stderr)
+        if self._bar is None:
+            from rich.console import Console
+            from rich.progress import BarColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+            from rich.progress import Progress as Bar
+
+            self._bar = Bar(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TaskProgressColumn(),
+                TextColumn("elapsed"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+            )
+            self._bar.start()
+            self._task = self._bar.add_task(self.label, total=1.0)
+        self._bar.update(self._task, completed=min(max(frac, 0.0), 1.0))
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
 
 
 # --- commands ------------------------------------------------------------------------
@@ -106,35 +133,80 @@ def cmd_check(args) -> int:
     return 0
 
 
+def _num(x, unit: str = "", digits: int = 4) -> str:
+    """``x`` to ``digits`` significant digits with its unit; ``-`` for a missing value."""
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    return f"{x:.{digits}g}" + (f" {unit}" if unit else "")
+
+
+def _reason(m: dict, key: str) -> str | None:
+    """Why metric ``key`` is missing (``KEY_reason``, ``PREFIX_reason`` or ``notes[KEY]``), or None."""
+    stem = key.rsplit("_", 1)[0] if key.endswith(("_m", "_rad", "_s")) else key
+    for k in (f"{key}_reason", f"{stem}_reason", f"{key.split('_', 1)[0]}_reason"):
+        if isinstance(m.get(k), str) and m[k]:
+            return m[k]
+    notes = m.get("notes")
+    if isinstance(notes, dict) and notes.get(key):
+        return str(notes[key])
+    return None
+
+
+def _val(m: dict, key: str, unit: str = "", digits: int = 4) -> str:
+    """Metric ``key`` rounded with its unit, or ``n/a (reason)`` when it is null."""
+    x = m.get(key)
+    if x is None:
+        why = _reason(m, key)
+        return f"n/a ({why})" if why else "-"
+    return _num(x, unit, digits)
+
+
+def _pair(m: dict, k1: str, k2: str, unit: str) -> str:
+    """``a / b unit``; a null one as ``n/a (reason)``, after the other."""
+    a, b = m.get(k1), m.get(k2)
+    if a is not None and b is not None:
+        return f"{_num(a, digits=4)} / {_num(b, unit, 4)}"
+    return f"{_val(m, k1, unit)} / {_val(m, k2, unit)}"
+
+
 def _summary(metrics: dict) -> str:
+    """The lines ``run`` prints: rounded to 3-4 significant digits, with units; null metrics as n/a."""
+    m = metrics
     rows = [
-        ("status", metrics.get("status")),
-        ("simulated / wall time", f"{metrics['sim_time_s']:.2f} s / {metrics['wall_time_s']:.1f} s"),
-        ("real-time factor", f"{metrics['realtime_factor']:.3g}" if metrics.get("realtime_factor") else "-"),
+        ("status", str(m.get("status"))),
+        ("simulated / wall time", f"{_num(m.get('sim_time_s'), digits=4)} s / {_num(m.get('wall_time_s'), 's', 3)}"),
+        ("real-time factor", _num(m.get("realtime_factor"), digits=3)),
     ]
-    if "max_position_error_m" in metrics:
+    if "max_position_error_m" in m:
+        no_funnel = f"no funnels ({m.get('controller')})" if m.get("funnel_ratio_max") is None else None
+        funnels = (
+            f"n/a ({no_funnel})"
+            if no_funnel and m.get("velocity_funnel_ratio_max") is None
+            else f"{_num(m.get('funnel_ratio_max'), digits=3)} / {_num(m.get('velocity_funnel_ratio_max'), digits=3)}"
+        )
+        peaks = m.get("torque_peak_Nm") or []
+        sat = m.get("saturated_fraction")
         rows += [
-            (
-                "max / steady position error",
-                f"{metrics['max_position_error_m']:.4g} / {metrics['steady_position_error_m']:.4g} m",
-            ),
+            ("max / steady position error", _pair(m, "max_position_error_m", "steady_position_error_m", "m")),
             (
                 "max / steady orientation error",
-                f"{metrics['max_orientation_error_rad']:.4g} / {metrics['steady_orientation_error_rad']:.4g} rad",
+                _pair(m, "max_orientation_error_rad", "steady_orientation_error_rad", "rad"),
             ),
+            ("funnel ratio max (pose / velocity)", funnels),
             (
-                "funnel ratio (pose / velocity)",
-                f"{metrics['funnel_ratio_max']} / {metrics['velocity_funnel_ratio_max']}",
+                "torque / limit max (run / URDF)",
+                f"{_num(m.get('torque_ratio_max'), digits=3)} / {_num(m.get('torque_ratio_urdf_max'), digits=3)}",
             ),
-            (
-                "torque ratio (limit / URDF)",
-                f"{metrics['torque_ratio_max']:.3g} / {metrics['torque_ratio_urdf_max']:.3g}",
-            ),
-            ("torque peaks", ", ".join(f"{p:.1f}" for p in metrics["torque_peak_Nm"]) + " N m"),
-            ("saturated fraction", f"{metrics['saturated_fraction']:.3g}"),
-            ("internal wrench rms", f"{metrics['internal_wrench_rms']:.3g}"),
-            ("constraint residual max", f"{metrics['constraint_residual_max']:.3g}"),
+            ("torque peaks per agent", ", ".join(_num(p, digits=3) for p in peaks) + " N m" if peaks else "-"),
+            ("saturated samples", "-" if sat is None else f"{_num(100 * sat, digits=3)} %"),
+            ("internal wrench rms", _val(m, "internal_wrench_rms", "(N and N m)", 3)),
+            ("constraint residual max", _val(m, "constraint_residual_max", "(m or rad)", 3)),
         ]
+    failures = [e for e in m.get("events", []) if e.get("kind") == "agent_failure"]
+    if failures:
+        rows.append(("agent failures", "; ".join(str(e.get("message")) for e in failures)))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
@@ -144,18 +216,50 @@ def _print_stops(outcome) -> None:
         print(f"coopmanip: run {outcome.status}: {e.message}", file=sys.stderr)
 
 
+def _warn_stale(out: Path, overwrite: bool) -> None:
+    for p in stale_partials(out):
+        if overwrite:
+            print(f"coopmanip: warning: removing {p}, left by a killed coopmanip run", file=sys.stderr)
+        else:
+            print(
+                f"coopmanip: warning: {p} was left by a killed coopmanip run (its process is gone); "
+                f"`coopmanip clean {out}` or --overwrite removes it",
+                file=sys.stderr,
+            )
+
+
 def cmd_run(args) -> int:
     from .app.run import run
 
     scn, text = _load(args.scenario)
-    outcome = run(
-        scn, Path(args.out), text=text, duration=args.duration, figures=not args.no_figures, progress=Progress(scn.name)
-    )
+    out = Path(args.out)
+    _warn_stale(out, args.overwrite)
+    bar = Progress(scn.name, enabled=not args.verbose)  # -v prints log lines instead
+    try:
+        outcome = run(
+            scn,
+            out,
+            text=text,
+            duration=args.duration,
+            figures=not args.no_figures,
+            progress=bar,
+            overwrite=args.overwrite,
+        )
+    finally:
+        bar.close()
     for w in outcome.warnings:
         print(f"coopmanip: warning: {w}", file=sys.stderr)
     _print_stops(outcome)
     print(f"{outcome.scenario} ({outcome.controller}) -> {args.out}")
     print(_summary(outcome.metrics))
+    if outcome.status == "interrupted":
+        print(
+            f"coopmanip: interrupted at {_num(outcome.metrics.get('sim_time_s'), 's')} of "
+            f"{_num(outcome.duration_s, 's')}; the partial result is in {args.out} "
+            '(results.h5 and metrics.json with status "interrupted", no figures)',
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     return 0 if outcome.completed else EXIT_RUN_STOPPED
 
 
@@ -167,10 +271,21 @@ def cmd_reproduce(args) -> int:
         _print_stops(outcome)
         print(f"  {outcome.scenario:<24} {outcome.status:<10} {wall:7.1f} s wall", flush=True)
 
-    summary = reproduce(Path(args.out), jobs=args.jobs, duration_scale=args.duration_scale, on_done=done)
+    out = Path(args.out)
+    _warn_stale(out, args.overwrite)
+    summary = reproduce(out, jobs=args.jobs, duration_scale=args.duration_scale, on_done=done, overwrite=args.overwrite)
     print(f"report: {summary.report}")
     for c in summary.claims:
         print(f"  [{verdict(c.holds)[0]:>13}] {c.claim}: {c.measured}")
+    return 0
+
+
+def cmd_clean(args) -> int:
+    removed = clean_output(Path(args.folder))
+    for p in removed:
+        print(f"removed {p}")
+    if not removed:
+        print(f"nothing to clean for {args.folder}")
     return 0
 
 
@@ -188,10 +303,11 @@ def cmd_plot(args) -> int:
             f"{path}: not a coopmanip results file ({e}); give a results.h5 written by coopmanip run"
         ) from None
     out = Path(args.out) if args.out else path.parent / "figures"
-    staging = prepare_output(out)
+    # plot adds its figures to the folder: it replaces only the files it drew there before
+    staging = prepare_output(out, overwrite=True)
     try:
-        files = generic_figures(res, staging, "result")
-        commit_output(staging, out)
+        files = generic_figures(res, staging.path, "result")
+        commit_output(staging)
     except BaseException:
         discard_output(staging)
         raise
@@ -229,55 +345,148 @@ def _demo(_: argparse.Namespace) -> int:
     return 0
 
 
+EXIT_CODES = """exit status:
+  0    done
+  1    a run stopped by a controller (a funnel left) or diverged; its results are written
+  2    bad input (scenario, robot, grasp, output folder, ...): one line naming the field and the fix
+  3    internal error (a bug): one line; the traceback with -v
+  130  interrupted (Ctrl-C or SIGTERM); run keeps what was simulated, status "interrupted"."""
+
+#: verb -> (one-line description, example lines)
+VERBS = {
+    "list": ("list the built-in scenarios", ["coopmanip list"]),
+    "show": (
+        "print a scenario (built-in name or TOML path)",
+        ["coopmanip show paper-exp-adaptive > my.toml", "coopmanip show --json my.toml"],
+    ),
+    "check": (
+        "feasibility check before running (exit 2 with the reasons)",
+        ["coopmanip check my.toml"],
+    ),
+    "run": (
+        "run a scenario: DIR/results.h5, DIR/metrics.json, DIR/figures/",
+        [
+            "coopmanip run paper-exp-adaptive --out out/exp --duration 10",
+            "coopmanip run my.toml --out out/exp --overwrite   # replace an earlier run's files",
+        ],
+    ),
+    "reproduce": (
+        "run every built-in scenario, draw the paper's figures, write report.html",
+        ["coopmanip reproduce --out out/paper --jobs 2"],
+    ),
+    "plot": ("figures of a results.h5", ["coopmanip plot out/exp/results.h5 --out out/exp/plots"]),
+    "clean": (
+        "remove the staging folders that killed runs left for an output folder",
+        ["coopmanip clean out/exp"],
+    ),
+    "demo": ("print the UR5 model and a load distribution", ["coopmanip demo"]),
+}
+
+_OUT_HELP = (
+    "output folder; written whole at the end (staged in a hidden .NAME.partial-* folder); "
+    "refused if it already holds files, unless --overwrite"
+)
+_OVERWRITE_HELP = (
+    "replace the files coopmanip wrote in --out before (its manifest lists them); other files there are kept"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="coopmanip", description="Decentralized cooperative manipulation (Verginis et al.)"
+        prog="coopmanip",
+        description="Decentralized cooperative manipulation (Verginis et al.)",
+        epilog=EXIT_CODES + "\n\n`coopmanip VERB --help` shows each verb's options and an example.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"coopmanip {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress details; tracebacks of internal errors")
     # -v is accepted after the verb too (SUPPRESS: the verb's parser must not reset the main one's value).
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
-    sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", parents=[common], help="list the built-in scenarios").set_defaults(func=cmd_list)
-    s = sub.add_parser("show", parents=[common], help="print a scenario (built-in name or TOML path)")
-    s.add_argument("scenario")
+    sub = p.add_subparsers(dest="command", required=True, metavar="VERB")
+
+    def verb(name: str, func, exit_codes: bool = False) -> argparse.ArgumentParser:
+        desc, examples = VERBS[name]
+        epilog = "example:\n" + "\n".join(f"  {e}" for e in examples)
+        if exit_codes:
+            epilog += "\n\n" + EXIT_CODES
+        s = sub.add_parser(
+            name,
+            parents=[common],
+            help=desc,
+            description=desc[0].upper() + desc[1:] + ".",
+            epilog=epilog,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        s.set_defaults(func=func)
+        return s
+
+    verb("list", cmd_list)
+    s = verb("show", cmd_show)
+    s.add_argument("scenario", help="built-in name or TOML path")
     s.add_argument("--json", action="store_true", help="the validated scenario with every default filled in")
-    s.set_defaults(func=cmd_show)
-    s = sub.add_parser("check", parents=[common], help="feasibility check before running (exit 2 with the reasons)")
-    s.add_argument("scenario")
-    s.set_defaults(func=cmd_check)
-    s = sub.add_parser("run", parents=[common], help="run a scenario: DIR/results.h5, DIR/metrics.json, DIR/figures/")
-    s.add_argument("scenario")
-    s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--duration", type=float, help="override the simulated duration (s)")
-    s.add_argument("--no-figures", action="store_true")
-    s.set_defaults(func=cmd_run)
-    s = sub.add_parser(
-        "reproduce", parents=[common], help="run every built-in scenario, draw the paper's figures, write report.html"
-    )
-    s.add_argument("--out", required=True)
+    s = verb("check", cmd_check)
+    s.add_argument("scenario", help="built-in name or TOML path")
+    s = verb("run", cmd_run, exit_codes=True)
+    s.add_argument("scenario", help="built-in name or TOML path")
+    s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)
+    s.add_argument("--overwrite", action="store_true", help=_OVERWRITE_HELP)
+    s.add_argument("--duration", type=float, metavar="S", help="override the simulated duration (s)")
+    s.add_argument("--no-figures", action="store_true", help="write results.h5 and metrics.json only")
+    s = verb("reproduce", cmd_reproduce, exit_codes=True)
+    s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)
+    s.add_argument("--overwrite", action="store_true", help=_OVERWRITE_HELP)
     s.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     s.add_argument("--duration-scale", type=float, default=1.0, help=argparse.SUPPRESS)
-    s.set_defaults(func=cmd_reproduce)
-    s = sub.add_parser("plot", parents=[common], help="figures of a results.h5")
-    s.add_argument("results")
-    s.add_argument("--out", help="folder (default: figures/ beside the file)")
-    s.set_defaults(func=cmd_plot)
-    sub.add_parser("demo", parents=[common], help="print the UR5 model and a load distribution").set_defaults(
-        func=_demo
+    s = verb("plot", cmd_plot)
+    s.add_argument("results", help="a results.h5 written by coopmanip run")
+    s.add_argument(
+        "--out", metavar="DIR", help="folder (default: figures/ beside the file); only the figures it drew are replaced"
     )
+    s = verb("clean", cmd_clean)
+    s.add_argument("folder", metavar="DIR", help="the --out folder of the killed run")
+    verb("demo", _demo)
     return p
 
 
+def _on_sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: a run keeps what it simulated
+
+
+def _quiet_stdout() -> None:
+    """After a closed pipe: stdout to devnull, so that the interpreter's final flush does not fail
+    again (the Python docs' recipe, signal module, "Note on SIGPIPE")."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """The ``coopmanip`` command; returns the exit status (see ``EXIT_CODES``)."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # the reader went away (`coopmanip list | head -1`): stop quietly
+        _quiet_stdout()
+        return 0
+
+
+def _main(argv: list[str] | None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit:
+        sys.stdout.flush()  # --help into a closed pipe fails here, inside main's handler
+        raise
     # The CLI prints every event itself; library log records show only with --verbose.
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.CRITICAL, format="%(levelname)s %(name)s: %(message)s"
     )
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return code
+    except BrokenPipeError:
+        raise  # to main
     except InputError as e:
         return _err(str(e).splitlines()[0])
     except KeyboardInterrupt:
@@ -292,6 +501,9 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERNAL
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -71,10 +71,10 @@ def test_run_writes_results_metrics_and_figures(base_text, write, tmp_path, caps
     # plot re-draws from the file
     assert main(["plot", str(out / "results.h5"), "--out", str(tmp_path / "fig")]) == 0
     assert any(p.suffix == ".png" for p in (tmp_path / "fig").iterdir())
-    # --duration overrides the scenario; a run into an existing folder replaces its files
-    assert main(["run", str(write(base_text)), "--out", str(out), "--duration", "0.02"]) == 0
+    # --duration overrides the scenario; with --overwrite a run into an existing folder replaces its files
+    assert main(["run", str(write(base_text)), "--out", str(out), "--duration", "0.02", "--overwrite"]) == 0
     assert json.loads((out / "metrics.json").read_text())["sim_time_s"] == pytest.approx(0.02, abs=1e-3)
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".coopmanip-manifest.json"]
 
 
 def test_stopped_run_writes_results_and_exits_1(base_text, write, tmp_path, capsys):

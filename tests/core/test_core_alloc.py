@@ -72,7 +72,7 @@ CHILD = textwrap.dedent(
         b1 = counted(lambda: cc._core._constraint_dynamics_n(cp, cd, q, v, tau, 1))
         b101 = counted(lambda: cc._core._constraint_dynamics_n(cp, cd, q, v, tau, 101))
         bare = (b101 - b1) / 100  # inside Pinocchio's constraintDynamics, per call
-        for scheme, evals in (("rk4", 4), ("semi_implicit_euler", 1)):
+        for scheme, evals in (("rk4", 4), ("rk3", 3), ("semi_implicit_euler", 1)):
             cc._core._step_n(cp, cd, 0.0, q, v, 1e-3, F, 3, scheme, True)  # warm up
             n1 = counted(lambda: cc._core._step_n(cp, cd, 0.0, q, v, 1e-3, F, 1, scheme, True))
             n101 = counted(lambda: cc._core._step_n(cp, cd, 0.0, q, v, 1e-3, F, 101, scheme, True))
@@ -101,8 +101,9 @@ def test_step_does_not_allocate(tmp_path):
     assert r.returncode == 0, r.stderr
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("STEP_ALLOCS")][0]
     allocs = eval(line.split(" ", 1)[1])
-    # Per layout (UR5, planar): rk4 step and semi-implicit Euler step (projection on) beyond
-    # Pinocchio's constraintDynamics, the arm terms (task_regressor + task_dynamics), and the
-    # bare constraintDynamics count itself (reported, not ours).
-    ours = [a for i, a in enumerate(allocs) if i % 4 != 3]
-    assert ours == [0] * 6, allocs
+    # Per layout (UR5, planar): rk4, rk3 and semi-implicit Euler steps (projection on) beyond
+    # the chain solve, the arm terms (task_regressor + task_dynamics), and the bare chain
+    # solve itself: block-wise on the UR5 chain (ours: must not allocate either), Pinocchio's
+    # constraintDynamics on the planar one (reported, not ours).
+    ours = allocs[:9]
+    assert ours == [0] * 9, allocs

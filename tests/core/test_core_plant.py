@@ -135,13 +135,14 @@ def test_one_evaluation(which):
         assert abs(r_c[0] - r_py[0]) < 1e-15 and abs(r_c[1] - r_py[1]) < 1e-15
 
 
-def run_both(plant, cp, X_WO, scheme, project, seed=11, release=True, n_steps=N_STEPS):
+def run_both(plant, cp, X_WO, scheme, project, seed=11, release=True, n_steps=N_STEPS, solver="constraint_dynamics"):
+    """``n_steps`` of the Python plant (chain solver ``solver``) and of the compiled one ``cp``."""
     rng = np.random.default_rng(seed)
     q0, v0, tau = initial_state(plant, X_WO, rng)
     dists = disturbances(plant)
     forcing = python_forcing(plant, tau, dists)
     F = cc.forcing_from_python(plant, dists, tau)
-    pd, cd = plant.create_data(), cp.create_data()
+    pd, cd = plant.create_data(solver), cp.create_data()
     qp, vp, qc, vc = q0, v0, q0, v0
     rows = list(plant.arms[0].task.rows)
     others = [r for r in range(6) if r not in rows]
@@ -160,14 +161,24 @@ def run_both(plant, cp, X_WO, scheme, project, seed=11, release=True, n_steps=N_
     return (qp, vp), (qc, vc), (worst_w, worst_out), (pd, cd)
 
 
+@pytest.mark.parametrize(
+    "solvers",
+    [("constraint_dynamics", "blockwise"), ("blockwise", "blockwise"), ("constraint_dynamics", "constraint_dynamics")],
+    ids="-vs-".join,
+)
 @pytest.mark.parametrize("project", [True, False], ids=["projected", "unprojected"])
-@pytest.mark.parametrize("scheme", ["rk4", "semi_implicit_euler"])
+@pytest.mark.parametrize("scheme", ["rk4", "rk3", "semi_implicit_euler"])
 @pytest.mark.parametrize("which", ["ur5", "planar"])
-def test_200_steps(which, scheme, project):
+def test_200_steps(which, scheme, project, solvers):
     """200 steps with friction, the paper's disturbances at every stage and a grasp released
-    half-way: the same state as the Python reference."""
-    plant, cp, X_WO = make(which)
-    (qp, vp), (qc, vc), (worst_w, worst_out), (pd, cd) = run_both(plant, cp, X_WO, scheme, project)
+    half-way: the same state as the Python reference, on the same chain solver and across
+    the two (Python constraintDynamics against the compiled default, block-wise; planar
+    chains use constraintDynamics whatever is asked)."""
+    py_solver, c_solver = solvers
+    plant, _, X_WO = make(which)
+    cp = cc.plant_from_python(plant, c_solver)
+    assert cp.blockwise == (which == "ur5" and c_solver == "blockwise")
+    (qp, vp), (qc, vc), (worst_w, worst_out), (pd, cd) = run_both(plant, cp, X_WO, scheme, project, solver=py_solver)
     assert cd.active == pd.active == [False] + [True] * (plant.n_agents - 1)
     assert np.all(np.isfinite(qp)) and np.abs(vp).max() > 0.1  # the chain really moved
     assert state_err(qc, qp) < STATE_TOL

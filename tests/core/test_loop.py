@@ -4,7 +4,7 @@
 Each case builds the run twice from the scenario (once per implementation: controllers
 carry state) and compares the whole :class:`SimulationResult`: the same rows at the same
 times, the same events (kind, time, agent, quantity, message; value to 1e-9), the same
-status and attributes (but ``wall_time_s`` and ``implementation``), and the arrays to
+status and attributes (but ``wall_time_s``, ``implementation`` and ``chain_solver``), and the arrays to
 
     max |x_compiled - x_python| <= 1e-9 * max(1, max |x_python|)
 
@@ -20,6 +20,13 @@ paper-sim-ppc-earlier as its funnel closes, where r = 2 / (1 - xi^2) amplifies t
 velocity error's rounding), internal wrench <= 7e-9 N on ~3000 N. 1e-9 leaves that
 margin and still catches any difference of logic (a step off, a missed clip, a wrong
 noise sample move results by >= 1e-6).
+
+Each implementation runs its default chain solver: the compiled loop solves spatial
+chains block-wise (core/src/blockwise.cpp), the Python loop with Pinocchio's
+constraintDynamics; the two agree to ~1e-14 per evaluation (tests/sim/test_blockwise.py),
+so these runs also hold the two solvers against each other over a closed loop
+(measured: the same bounds as above). ``test_rk3_and_same_solver_parity`` runs both
+implementations on the same solver.
 """
 
 import dataclasses
@@ -120,7 +127,7 @@ def same_result(got, want):
             np.testing.assert_array_equal(g.attrs[k], v, err_msg=f"agent {i} attrs[{k}]")
     same_events(got.events, want.events)
     assert got.attrs["implementation"] == "compiled" and want.attrs["implementation"] == "python"
-    skip = {"wall_time_s", "implementation"}
+    skip = {"wall_time_s", "implementation", "chain_solver"}
     assert {k: v for k, v in got.attrs.items() if k not in skip} == {
         k: v for k, v in want.attrs.items() if k not in skip
     }
@@ -129,9 +136,17 @@ def same_result(got, want):
 # --- the built-in scenarios ------------------------------------------------------------------
 
 
+#: Parity horizon per built-in (s): 2 s, but for paper-sim-ppc-earlier, whose funnel exit at
+#: 1.15 s is an exponential blow-up (the sampled loop's K T / I > 2: the velocity error grows
+#: ~1.2x per 0.5 ms sample from ~1.10 s on) that amplifies any round-off difference; up to
+#: 1.05 s the two implementations agree to the module's bounds (measured: pose < 1e-12
+#: until 1.127 s on the same chain solver), and the stop itself is tested below.
+PARITY_HORIZON = {"paper-sim-ppc-earlier": 1.05}
+
+
 @functools.cache
 def builtin_pair(name):
-    return both(name, 2.0)
+    return both(name, PARITY_HORIZON.get(name, 2.0))
 
 
 @pytest.mark.parametrize("name", builtin_scenarios())
@@ -139,15 +154,25 @@ def test_builtin_scenario_matches_the_python_loop(name):
     want, got = builtin_pair(name)
     assert len(want.time) > 0
     same_result(got, want)
+    # Each on its default solver: block-wise in C++ for spatial chains, constraintDynamics in Python.
+    spatial = len(want.attrs["task_coordinates"].split(",")) == 6
+    assert got.attrs["chain_solver"] == ("blockwise" if spatial else "constraint_dynamics")
+    assert want.attrs["chain_solver"] == "constraint_dynamics"
 
 
-@pytest.mark.parametrize("name, t_stop", [("paper-exp-ppc", 0.225), ("paper-sim-ppc-earlier", 0.4565)])
+@pytest.mark.parametrize("name, t_stop", [("paper-exp-ppc", 0.225), ("paper-sim-ppc-earlier", 1.149)])
 def test_controller_stops_where_the_python_loop_stops(name, t_stop):
-    want, got = builtin_pair(name)
-    assert got.status == want.status == "stopped"
-    stops = [e for e in got.events if e.kind == "controller_stop"]
-    assert len(stops) == 1 and stops[0].time == pytest.approx(t_stop, abs=1e-12)
-    assert stops[0].quantity.startswith("e_v[") and stops[0].value > 1.0
+    """On the same chain solver the compiled loop stops at the reference's instant; on its
+    default solver (block-wise, spatial chains) within 10 control periods of it: the exit is
+    a blow-up that grows a 1e-14 difference ~1.2x per sample (measured 3 ms = 6 periods
+    apart on paper-sim-ppc-earlier), while planar chains use one solver on both sides."""
+    want, got = both(name, 2.0, chain_solver="constraint_dynamics")
+    default = run(name, 2.0, "compiled")
+    assert got.status == want.status == default.status == "stopped"
+    for res, tol in ((want, 1e-12), (got, 1e-12), (default, 10 * default.attrs["control_period_s"])):
+        stops = [e for e in res.events if e.kind == "controller_stop"]
+        assert len(stops) == 1 and stops[0].time == pytest.approx(t_stop, abs=tol), (res.attrs["chain_solver"], stops)
+        assert stops[0].quantity.startswith("e_v[") and stops[0].value > 1.0
 
 
 def test_unsaturated_and_saturated_torques():
@@ -269,6 +294,15 @@ def test_semi_implicit_euler_and_the_other_laws():
     failures = [FailureSpec(agent=0, time=0.15, mode="limp", announced=True)]
     want, got = both(PLANAR, 0.3, controller=spec, scenario={"failures": failures})
     same_result(got, want)
+
+
+@pytest.mark.parametrize("solver", ["blockwise", "constraint_dynamics"])
+def test_rk3_and_same_solver_parity(solver):
+    """Kutta's RK3 on the spatial chain, both implementations on the same chain solver."""
+    want, got = both("paper-sim-adaptive", 0.5, scheme="rk3", chain_solver=solver)
+    same_result(got, want)
+    assert got.attrs["chain_solver"] == want.attrs["chain_solver"] == solver
+    assert got.attrs["scheme"] == "rk3"
 
 
 def test_chunks_and_progress_do_not_change_the_run():

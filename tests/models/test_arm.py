@@ -171,7 +171,8 @@ def test_inverse_kinematics_reaches_pose(any_arm, rng):
 def test_unreachable_pose_is_reported(ur5):
     d = ur5.create_data()
     res = A.inverse_kinematics(ur5, d, pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.0])), max_iter=50)
-    assert not res.success and "did not converge" in res.message
+    # the message names the blocker: the target (3 m from the base) is beyond the UR5's reach (< 1.2 m)
+    assert not res.success and "beyond the arm's reach" in res.message
 
 
 def test_base_placement_moves_the_arm(rng):

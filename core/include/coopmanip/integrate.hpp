@@ -9,6 +9,7 @@ namespace coopmanip
   enum class Scheme
   {
     RK4,              ///< classical Runge-Kutta in the tangent space at q (q (+) dq by integrate)
+    RK3,              ///< Kutta's third-order method, the same tangent-space stages (3 evaluations)
     SemiImplicitEuler ///< v+ = v + h a(q, v), q+ = q (+) h v+
   };
 

@@ -26,6 +26,30 @@ namespace coopmanip
 
   struct PlantData;
 
+  /// Scratch of one arm's block of the chain (blockwise.hpp), sized once.
+  struct BlockwiseArm
+  {
+    explicit BlockwiseArm(int nv);
+    Eigen::LLT<MatrixXd> M_llt;  ///< M_i = L L^T (arm joint-space inertia with armature)
+    Matrix6Xd A;                 ///< d(weld velocity error)/d(qdot_i), in the weld frame c1
+    Eigen::Matrix<double, 6, 6> B;  ///< d(weld velocity error)/d(object body twist)
+    MatrixXd Minv_At;            ///< M_i^-1 A^T (nv x 6)
+    VectorXd b, Minv_b;          ///< b = tau_i - nle_i and M_i^-1 b
+    Eigen::LLT<Eigen::Matrix<double, 6, 6>> D_llt;  ///< D = A M_i^-1 A^T (dynamics) or A A^T + ridge (projection)
+    Eigen::Matrix<double, 6, 6> Dinv_B;
+    Vector6d rhs, Dinv_e, f;     ///< weld acceleration target, D^-1 e, weld force
+    SE3 oMc1;                    ///< the weld frame c1 (X_EO on the end-effector) in the world
+  };
+
+  /// Scratch of blockwise.hpp for the whole chain.
+  struct BlockwiseData
+  {
+    std::vector<BlockwiseArm> arms;
+    Eigen::Matrix<double, 6, 6> S;  ///< object Schur complement
+    Eigen::LLT<Eigen::Matrix<double, 6, 6>> S_llt;
+    Vector6d s, a_O;                ///< its right-hand side, the object body acceleration
+  };
+
   /// One grasp weld: CONTACT_6D between `joint1_placement` on joint1 (the frame X_EO
   /// rigidly attached to end-effector E_i) and `joint2_placement` on joint2 (the
   /// object), reference frame LOCAL, Baumgarte gains (Kp, Kd) in 1/s^2, 1/s.
@@ -51,6 +75,12 @@ namespace coopmanip
     std::vector<pinocchio::FrameIndex> ee_frames;
     RigidConstraintModelVector constraints;  ///< one per grasp
     VectorXd viscous, coulomb, coulomb_smoothing;  ///< per arm joint (size object_v)
+    /// Solve the chain block-wise (blockwise.hpp) instead of with constraintDynamics: true
+    /// when asked for at construction and the chain allows it (spatial, every arm >= 6 dof).
+    bool blockwise;
+    /// Per arm: its local velocity columns that do not move its grasp frame (not in the
+    /// support of the grasp joint, e.g. finger joints); zero columns of its weld Jacobian.
+    std::vector<std::vector<int>> off_support;
 
     PlantModel(
       const pinocchio::Model & model,
@@ -65,7 +95,8 @@ namespace coopmanip
       const std::vector<GraspConstraint> & constraints,
       VectorXd viscous,
       VectorXd coulomb,
-      VectorXd coulomb_smoothing);
+      VectorXd coulomb_smoothing,
+      bool blockwise = true);
 
     int nAgents() const { return static_cast<int>(arms.size()); }
     /// Planar task (fewer than 6 task coordinates): the welds are redundant out of plane.
@@ -118,6 +149,7 @@ namespace coopmanip
     std::vector<VectorXd> q_arm;    ///< one per agent: its joint slice of q
     std::vector<VectorXd> d_arm;    ///< one per agent: d_i (task dim)
     std::vector<VectorXd> jt_arm;   ///< one per agent: J_i^T d_i (arm nv)
+    BlockwiseData blockwise;        ///< scratch of blockwise.hpp (sized when plant.blockwise)
   };
 
   /// Choose which grasp constraints act (an agent that lets go is removed). Allocates.

@@ -152,9 +152,12 @@ def arm_from_python(arm) -> ArmModel:
     )
 
 
-def plant_from_python(plant) -> PlantModel:
+def plant_from_python(plant, solver: str = "blockwise") -> PlantModel:
     """C++ :class:`PlantModel` from a ``coopmanip.sim.plant.PlantModel``.
 
+    ``solver``: ``"blockwise"`` (arm by arm, where the chain allows it; see
+    ``PlantModel.blockwise``) or ``"constraint_dynamics"`` (Pinocchio's KKT
+    factorization), as ``coopmanip.sim.plant.PlantModel.create_data``.
     The multibody model travels as ``saveToString()``; the grasp welds as their joint
     ids, placements and Baumgarte gains read from the Python constraint models.
     """
@@ -188,6 +191,7 @@ def plant_from_python(plant) -> PlantModel:
         _np.asarray(plant.viscous, dtype=float),
         _np.asarray(plant.coulomb, dtype=float),
         _np.asarray(plant.coulomb_smoothing, dtype=float),
+        plant.chain_solver(solver) == "blockwise",
     )
 
 

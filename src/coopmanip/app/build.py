@@ -103,6 +103,13 @@ def _load_arms(scn: Scenario) -> tuple[list[ArmModel], list[Grasp], list[ArmTrut
             arms.append(load_arm(a.robot, a.base.se3(), a.ee_frame))
         except ValueError as e:  # UnknownRobotError, a URDF without the named frame
             raise ScenarioError(f"arms[{i}].robot: {e}") from None
+        arm = arms[-1]
+        if arm.nv < arm.task.dim:
+            raise ScenarioError(
+                f"arms[{i}].robot: {arm.name} has {arm.nv} joints, too few for its {arm.task.dim}-D task "
+                f"({arm.task.name}): it cannot follow an arbitrary object motion; use an arm with at least "
+                f"{arm.task.dim} joints (a URDF path always gets the 6-D spatial task) or a shipped planar robot"
+            )
     if any(a.task.rows != arms[0].task.rows for a in arms):
         raise ScenarioError("arms: all arms must share one task space (do not mix planar and spatial arms)")
     grasps = [Grasp(a.grasp.se3().inverse()) for a in scn.arms]

@@ -1,13 +1,23 @@
 """Pre-run feasibility check of a built run (``coopmanip check`` and every ``run``).
 
-* the scenario builds: robots, grasps, the centroid condition, IK at the initial pose;
-* IK of every arm along the whole desired trajectory, with the worst task-Jacobian
-  condition number, smallest manipulability and smallest joint-limit margin;
+* the scenario builds: robots, the task fits the arm (enough joints), grasps, the
+  centroid condition, IK at the initial pose; gains finite and positive (schema);
+* no two arms share a base position or a grasp point (closer than 1 mm);
+* IK of every arm along the whole desired trajectory (``n_samples`` samples, 200 by
+  default: every ``duration / 199`` s, 0.2 s for the paper's 40 s runs), with the worst
+  task-Jacobian condition number, smallest manipulability and smallest joint-limit margin;
+* collisions at the same samples, with the robots' URDF collision geometry
+  (:mod:`coopmanip.models.collision`): arm-arm (bases included: footprints),
+  arm-object (the box), every pair at least ``[check] collision_margin`` apart (default
+  :data:`COLLISION_MARGIN`; ``[check] collisions = "warn"`` lists them as warnings instead);
 * the controllers start (PPC: initial errors strictly inside their funnels, the
-  pitch condition);
+  pitch condition) and their first torque command against the limits;
 * the torque needed to follow the desired trajectory exactly (nominal inverse
-  dynamics of the chain) against the limits, and for PPC the Appendix A bound:
-  warnings, not refusals.
+  dynamics of the chain, minimum-norm joint motion for redundant arms) against the
+  limits, and for PPC the Appendix A bound: warnings, not refusals.
+
+Joints are numbered from 1, with their URDF names; arms (agents) from 0, as in
+the scenario's ``arms`` list.
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from ..control.base import ControllerStop
 from ..control.bounds import DynamicBounds, ppc_bounds
@@ -23,19 +34,32 @@ from ..control.ppc import PPCController
 from ..dynamics.coupled import AgentState, coupled_dynamics
 from ..errors import InputError
 from ..models.arm import (
+    ArmData,
+    ArmModel,
     SingularConfigurationError,
+    ee_jacobian_dot,
     inverse_kinematics,
     jacobian_condition,
+    joint_label,
     manipulability,
-    task_dynamics,
     task_jacobian,
 )
+from ..models.collision import Clearance, arm_geometry, object_body, scene_clearances
 from ..models.grasp import distribution_blocks, grasp_jacobian, grasp_jacobian_dot
 from ..models.object import object_coriolis_matrix, object_gravity, object_mass_matrix
 from .build import RunSetup, build_run
 from .scenario import Scenario
+from .specs import CheckSpec
 
-__all__ = ["CheckReport", "check_run", "check_scenario", "MAX_CONDITION"]
+__all__ = [
+    "CheckReport",
+    "check_run",
+    "check_scenario",
+    "exact_tracking_torque",
+    "MAX_CONDITION",
+    "COLLISION_MARGIN",
+    "SAME_POINT",
+]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +67,13 @@ log = logging.getLogger(__name__)
 #: near a singularity the task-space terms amplify joint errors and torques by that factor
 #: (the paper's layouts stay below 30).
 MAX_CONDITION = 100.0
+#: Default smallest distance (m) allowed between two collision bodies along the desired trajectory
+#: (``[check] collision_margin``): tracking errors of a few mm must not make them touch.
+COLLISION_MARGIN: float = CheckSpec.model_fields["collision_margin"].default
+#: Two bases or two grasp points closer than this (m) are the same one.
+SAME_POINT = 1e-3
+#: At most this many colliding pairs are listed.
+MAX_COLLISIONS = 5
 
 
 @dataclass
@@ -59,7 +90,37 @@ class CheckReport:
         self.problems.append(msg)
 
 
-def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
+def exact_tracking_torque(
+    arm: ArmModel, data: ArmData, q: np.ndarray, v_E: np.ndarray, a_E: np.ndarray, w_E: np.ndarray
+) -> np.ndarray:
+    """Joint torques (N m) that move the end effector with twist ``v_E`` and its derivative
+    ``a_E`` (6-vectors ``[linear; angular]``, world axes, m/s, rad/s, m/s^2, rad/s^2) while it
+    applies the wrench ``w_E`` (N, N m, world axes, at the end-effector origin) on the object.
+
+    ``qdot = J^+ P v_E``, ``qddot = J^+ (P a_E - Jdot qdot)`` with the task Jacobian ``J``
+    (the inverse for a square arm, the minimum-norm motion for a redundant one), and
+    ``tau = M qddot + C qdot + g + J^T P w_E`` (RNEA). For a square arm this equals
+    ``J^T (M_i P a_E + C_i P v_E + g_i + P w_E)`` of the task-space terms.
+    """
+    P = arm.task
+    J = task_jacobian(arm, data, q)
+    J_pinv = np.linalg.pinv(J)
+    qd = J_pinv @ P.vec(v_E)
+    Jd = P.rows_of(ee_jacobian_dot(arm, data, q, qd))
+    qdd = J_pinv @ (P.vec(a_E) - Jd @ qd)
+    return pin.rnea(arm.model, data.pin_data, q, qd, qdd).copy() + J.T @ P.vec(w_E)
+
+
+@dataclass
+class _Samples:
+    """The sweep's samples: times (s), each arm's IK solution and the object pose."""
+
+    times: list[float] = field(default_factory=list)
+    qs: list[list[np.ndarray]] = field(default_factory=list)
+    X_WO: list[pin.SE3] = field(default_factory=list)
+
+
+def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> _Samples:
     scn = rs.scenario
     ts = np.linspace(0.0, scn.simulation.duration, n_samples)
     datas = [a.create_data() for a in rs.arms]
@@ -67,14 +128,16 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
     worst_cond = [0.0] * len(rs.arms)
     min_manip = [np.inf] * len(rs.arms)
     min_margin = [np.inf] * len(rs.arms)
+    margin_joint = [0] * len(rs.arms)
     need = [np.zeros(a.nv) for a in rs.arms]
     theta_O = rs.obj_nominal.parameters()
+    out = _Samples()
     for t in ts:
         ds = rs.trajectory.sample(t)
         X = ds.X
         R = X.rotation
         for i, (arm, d, g) in enumerate(zip(rs.arms, datas, rs.grasps)):
-            res = inverse_kinematics(arm, d, X * g.X_OE, qs[i], tol=1e-9, max_iter=300)
+            res = inverse_kinematics(arm, d, X * g.X_OE, qs[i], tol=1e-9)
             if not res.success:
                 c = jacobian_condition(arm, d, res.q)
                 if c > MAX_CONDITION:
@@ -86,9 +149,9 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
                 else:
                     rep.problem(
                         f"arm {i} ({arm.name}): cannot reach its grasp at t = {t:.2f} s of the desired "
-                        f"trajectory (IK error {res.error:.2g}); move its base or change the trajectory"
+                        f"trajectory ({res.message}); move its base or change the trajectory"
                     )
-                return
+                return out
             qs[i] = res.q
             c = jacobian_condition(arm, d, res.q)
             worst_cond[i] = max(worst_cond[i], c)
@@ -96,13 +159,19 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
             lo, hi = arm.position_lower, arm.position_upper
             fin = np.isfinite(lo) & np.isfinite(hi)
             if np.any(fin):
-                min_margin[i] = min(min_margin[i], float(np.min(np.minimum(res.q - lo, hi - res.q)[fin])))
+                gap = np.where(fin, np.minimum(res.q - lo, hi - res.q), np.inf)
+                k = int(np.argmin(gap))
+                if gap[k] < min_margin[i]:
+                    min_margin[i], margin_joint[i] = float(gap[k]), k
             if c > MAX_CONDITION:
                 rep.problem(
                     f"arm {i} ({arm.name}): the desired trajectory passes near a singularity at t = {t:.2f} s "
                     f"(task Jacobian condition number {c:.3g} > {MAX_CONDITION:g}); move the base or the grasp"
                 )
-                return
+                return out
+        out.times.append(float(t))
+        out.qs.append([q.copy() for q in qs])
+        out.X_WO.append(X)
         # Torque to follow x_d exactly with the nominal models (the chain's inverse dynamics).
         v, a = ds.v, ds.a
         f_O = (
@@ -110,38 +179,128 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
         )
         blocks = distribution_blocks(rs.distribution, R, [g.p_EO_O for g in rs.grasps])
         for i, (arm, d, g) in enumerate(zip(rs.arms, datas, rs.grasps)):
-            if arm.is_redundant:
-                continue
-            P = arm.task
             p = R @ g.p_EO_O
             Jo = grasp_jacobian(p)
             vi = Jo @ v
-            try:
-                Jt = task_jacobian(arm, d, qs[i])
-                qd = np.linalg.solve(Jt, P.vec(vi))
-                td = task_dynamics(arm, d, qs[i], qd)
-            except (SingularConfigurationError, np.linalg.LinAlgError):
-                continue
             ai = Jo @ a + grasp_jacobian_dot(p, v[3:]) @ v
-            u = P.vec(blocks[i] @ f_O) + td.M @ P.vec(ai) + td.C @ P.vec(vi) + td.g
-            need[i] = np.maximum(need[i], np.abs(td.J.T @ u))
+            tau = exact_tracking_torque(arm, d, qs[i], vi, ai, blocks[i] @ f_O)
+            need[i] = np.maximum(need[i], np.abs(tau))
     for i, arm in enumerate(rs.arms):
         rep.info.append(
             f"arm {i} ({arm.name}): worst condition number {worst_cond[i]:.3g}, smallest manipulability "
-            f"{min_manip[i]:.3g}, smallest joint-limit margin {min_margin[i]:.3g} rad along the trajectory"
+            f"{min_manip[i]:.3g}, smallest joint-limit margin {min_margin[i]:.3g} rad "
+            f"({joint_label(arm, margin_joint[i])}) along the trajectory"
         )
         lim = rs.torque_limits[i]
+        how = "minimum-norm joint motion, " if arm.is_redundant else ""
         if np.any(need[i] > lim):
             j = int(np.argmax(need[i] / lim))
             rep.warnings.append(
-                f"arm {i}: following the desired trajectory exactly needs {need[i][j]:.4g} N m at joint "
-                f"{j} (limit {lim[j]:.4g} N m), nominal model, no disturbances"
+                f"arm {i}: following the desired trajectory exactly needs {need[i][j]:.4g} N m at "
+                f"{joint_label(arm, j)} (limit {lim[j]:.4g} N m), nominal model, {how}no disturbances"
             )
         else:
+            j = int(np.argmax(need[i] / lim))
             rep.info.append(
-                f"arm {i}: exact tracking needs at most {np.max(need[i] / lim):.1%} of the torque limits "
-                "(nominal inverse dynamics)"
+                f"arm {i}: exact tracking needs at most {need[i][j] / lim[j]:.1%} of the torque limits, at "
+                f"{joint_label(arm, j)} ({need[i][j]:.3g} of {lim[j]:.3g} N m; nominal inverse dynamics, {how}"
+                "no disturbances)"
             )
+    return out
+
+
+def _distinct_arms(rs: RunSetup, rep: CheckReport) -> None:
+    """No two arms on the same base position, no two grasps on the same point."""
+    n = len(rs.arms)
+    for i in range(n):
+        for j in range(i + 1, n):
+            db = float(np.linalg.norm(rs.arms[i].X_WB.translation - rs.arms[j].X_WB.translation))
+            if db < SAME_POINT:
+                rep.problem(
+                    f"arms {i} and {j} stand on the same base position ({db:.2g} m apart); "
+                    "give each arm its own base (arms[].base)"
+                )
+            dg = float(np.linalg.norm(rs.grasps[i].p_EO_O - rs.grasps[j].p_EO_O))
+            if dg < SAME_POINT:
+                rep.problem(
+                    f"arms {i} and {j} grasp the object at the same point ({dg:.2g} m apart); "
+                    "give each arm its own grasp (arms[].grasp)"
+                )
+
+
+def _body(who: tuple[int, str]) -> str:
+    i, name = who
+    return "the object" if i < 0 else f"{name} of arm {i}"
+
+
+def _collision_message(c: Clearance, margin: float) -> str:
+    dist = f"{c.distance:.3f} m apart" if c.distance > 0 else f"overlapping by {-c.distance:.3f} m"
+    i, a = c.first
+    j, b = c.second
+    if c.static:
+        return (
+            f"arms {i} and {j}: their bases stand too close ({a} of arm {i} and {b} of arm {j} are {dist}, "
+            f"margin {margin:g} m); move a base (arms[].base)"
+        )
+    if j < 0:
+        return (
+            f"arm {i}: its {a} and the object are {dist} at t = {c.time:.2f} s (margin {margin:g} m); "
+            "move its base or its grasp"
+        )
+    return (
+        f"arms {i} and {j} collide along the desired trajectory: {a} of arm {i} and {b} of arm {j} are {dist} "
+        f"at t = {c.time:.2f} s (margin {margin:g} m); move a base or a grasp"
+    )
+
+
+def _collisions(rs: RunSetup, rep: CheckReport, samples: _Samples) -> None:
+    """Arm-arm and arm-object distances at the sweep's samples (see :mod:`coopmanip.models.collision`);
+    margin and refuse/warn from the scenario's ``[check]`` table."""
+    if not samples.times:
+        return
+    margin = rs.scenario.check.collision_margin
+    warn_only = rs.scenario.check.collisions == "warn"
+    geoms = []
+    for i, arm in enumerate(rs.arms):
+        try:
+            geoms.append(arm_geometry(arm))
+        except (ValueError, RuntimeError) as e:  # a collision mesh that cannot be found
+            rep.warnings.append(f"arm {i} ({arm.name}): no collision check, its collision geometry fails to load ({e})")
+            return
+    without = [i for i, g in enumerate(geoms) if not g.bodies]
+    if without:
+        rep.warnings.append(
+            f"arms {', '.join(map(str, without))}: their URDF has no collision geometry; they are not checked "
+            "for collisions"
+        )
+    size = rs.obj_true.size
+    obj = object_body(size) if size is not None else None
+    look = margin + 0.04  # to state the smallest clearance up to 5 cm
+    found = scene_clearances(geoms, obj, np.asarray(samples.times), samples.qs, samples.X_WO, look)
+    bad = [c for c in found if c.distance < margin]
+    say = (lambda m: rep.warnings.append(f'{m} [check.collisions = "warn"]')) if warn_only else rep.problem
+    # overlapping bases cannot be built: refused even under collisions = "warn"
+    overlap = [c for c in bad if c.static and c.distance < 0]
+    for c in overlap:
+        rep.problem(_collision_message(c, margin))
+    rest = [c for c in bad if c not in overlap]
+    for c in rest[:MAX_COLLISIONS]:
+        say(_collision_message(c, margin))
+    if len(rest) > MAX_COLLISIONS:
+        say(f"... and {len(rest) - MAX_COLLISIONS} more pairs of bodies closer than {margin:g} m")
+    held = sorted({geoms[i].bodies[k].name for i in range(len(geoms)) for k in geoms[i].holding})
+    dt = samples.times[1] - samples.times[0] if len(samples.times) > 1 else 0.0
+    closest = (
+        f"smallest clearance {found[0].distance:.3f} m ({_body(found[0].first)} and "
+        f"{_body(found[0].second)}, t = {found[0].time:.2f} s)"
+        if found
+        else f"every clearance above {look:g} m"
+    )
+    rep.info.append(
+        f"collisions: {len(samples.times)} samples every {dt:.3g} s, margin {margin:g} m, URDF collision "
+        f"meshes as convex hulls; arm-arm (bases included) and arm-object without the links holding it "
+        f"({', '.join(held) or 'none'}); {closest}"
+    )
 
 
 def _controllers_start(rs: RunSetup, rep: CheckReport) -> None:
@@ -155,13 +314,24 @@ def _controllers_start(rs: RunSetup, rep: CheckReport) -> None:
         dq = rs.v0[rs.plant.v_slices[i]]
         try:
             ctrl.initialize(0.0, q, dq)
-            ctrl(0.0, q, dq)
+            tau = np.asarray(ctrl(0.0, q, dq).tau, float)
         except ControllerStop as e:
             rep.problem(str(e))
             return
         except SingularConfigurationError as e:
             rep.problem(f"agent {i}: {e}")
             return
+        lim = rs.torque_limits[i]
+        if not np.all(np.isfinite(tau)):
+            rep.problem(f"agent {i}: the controller's first torque command is not finite; check its gains")
+            return
+        if np.any(np.abs(tau) > lim):
+            j = int(np.argmax(np.abs(tau) / lim))
+            rep.warnings.append(
+                f"agent {i}: the controller's first torque command is {tau[j]:.4g} N m at "
+                f"{joint_label(rs.arms[i], j)}, beyond its limit {lim[j]:.4g} N m"
+                + (" (saturated)" if rs.config.saturate else " (not saturated)")
+            )
         if i == 0 and isinstance(ctrl, PPCController):
             _appendix_a(rs, ctrl, rep)
 
@@ -178,7 +348,11 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
     ]
     try:
         cd = coupled_dynamics(agents, rs.obj_nominal)
-    except SingularConfigurationError:
+    except SingularConfigurationError as e:
+        rep.warnings.append(
+            f"Appendix A input bound not computed ({e}): the PPC commands are checked at the first step only, "
+            "not bounded along the run"
+        )
         return
     ev = np.linalg.eigvalsh(cd.M)
     samples = [rs.trajectory.sample(t) for t in np.linspace(0, scn.simulation.duration, 200)]
@@ -230,9 +404,16 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
 
 
 def check_run(rs: RunSetup, n_samples: int = 200) -> CheckReport:
-    """Every check of a built run; problems make ``ok`` false (exit status 2 in the CLI)."""
+    """Every check of a built run; problems make ``ok`` false (exit status 2 in the CLI).
+
+    ``n_samples`` samples of the desired trajectory, evenly spaced over the run's
+    duration, for IK, conditioning, torque need and collisions.
+    """
     rep = CheckReport()
-    _trajectory_sweep(rs, rep, n_samples)
+    _distinct_arms(rs, rep)
+    samples = _trajectory_sweep(rs, rep, n_samples)
+    if rep.ok:
+        _collisions(rs, rep, samples)
     if rep.ok:
         _controllers_start(rs, rep)
     return rep

@@ -22,6 +22,11 @@ SIM_ADAPTIVE, SIM_PPC, SIM_EARLIER = "paper-sim-adaptive", "paper-sim-ppc", "pap
 EXP_ADAPTIVE, EXP_PPC = "paper-exp-adaptive", "paper-exp-ppc"
 
 
+def _g(x: float | None) -> str:
+    """A metric to 3 digits; ``n/a`` for a null one (a steady error of a run that stopped early)."""
+    return "n/a" if x is None else f"{x:.3g}"
+
+
 def _stop_text(m: dict) -> str:
     ev = [e for e in m.get("events", []) if e["kind"] in STOP_KINDS]
     return f"; run {m['status']}: {ev[0]['message']}" if ev else ""
@@ -82,8 +87,8 @@ def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dic
             Claim(
                 "Adaptive: the pose errors converge (simulation)",
                 f"max / last-10% position error {m['max_position_error_m']:.3g} / "
-                f"{m['steady_position_error_m']:.3g} m, "
-                f"orientation {m['max_orientation_error_rad']:.3g} / {m['steady_orientation_error_rad']:.3g} rad"
+                f"{_g(m['steady_position_error_m'])} m, "
+                f"orientation {m['max_orientation_error_rad']:.3g} / {_g(m['steady_orientation_error_rad'])} rad"
                 + _stop_text(m),
                 ok,
                 "criterion: steady errors at most 10 % of the worst, run completed",
@@ -202,7 +207,7 @@ def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dic
                 Claim(
                     "Experiment (adaptive): errors converge, torques within the motor limits",
                     f"max / last-10% position error {m['max_position_error_m']:.3g} / "
-                    f"{m['steady_position_error_m']:.3g} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}"
+                    f"{_g(m['steady_position_error_m'])} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}"
                     + _stop_text(m),
                     within
                     and m["status"] == "completed"

@@ -87,6 +87,7 @@ class AdaptiveSpec(_ControllerCommon):
     """The adaptive quaternion law (:class:`~coopmanip.control.adaptive.AdaptiveController`)."""
 
     kind: Literal["adaptive"]
+    positive_fields = frozenset({"k_p", "k_zeta", "K_v", "gamma_i", "gamma_O", "beta_i", "beta_O"})
     k_p: float | Vec3 = 1.0
     k_zeta: float | Vec3 = 1.0
     K_v: float | list[float] = 1.0
@@ -114,6 +115,8 @@ class PPCSpec(_ControllerCommon):
     ``pitch_horizon`` defaults to the run's duration."""
 
     kind: Literal["ppc"]
+    positive_fields = frozenset({"g_s", "g_v", "pitch_horizon"})
+    nonnegative_fields = frozenset({"k_posture", "k_damping"})
     g_s: float
     g_v: float
     funnels_s: FunnelSpec | list[FunnelSpec]
@@ -139,6 +142,7 @@ class ComputedTorqueSpec(_ControllerCommon):
     """Exact-model computed torque (it is given the true arm and object models)."""
 
     kind: Literal["computed_torque"]
+    positive_fields = frozenset({"K_p", "K_d"})
     K_p: float | Vec6 = 100.0
     K_d: float | Vec6 = 20.0
 

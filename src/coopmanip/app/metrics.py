@@ -1,4 +1,4 @@
-"""Scalar metrics of a run, as written to ``metrics.json`` (fields in docs/scenarios.md)."""
+"""Scalar metrics of a run, as written to ``metrics.json`` (fields in docs/scenarios.md and docs/results.md)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,11 @@ import numpy as np
 from ..conventions import rotation_angle_between
 from ..io.results import SimulationResult
 
-__all__ = ["compute_metrics"]
+__all__ = ["STEADY_FRACTION", "compute_metrics", "steady_window"]
+
+#: The steady window is the last ``STEADY_FRACTION`` of the planned duration.
+STEADY_FRACTION = 0.1
+_NOT_STOPS = ("agent_failure", "constraint_drift")  # events a run goes on after
 
 
 def _funnel_ratio(r: SimulationResult, e: str, rho: str) -> float | None:
@@ -16,9 +20,41 @@ def _funnel_ratio(r: SimulationResult, e: str, rho: str) -> float | None:
     return float(max(vals)) if vals else None
 
 
+def steady_window(r: SimulationResult) -> tuple[tuple[float, float] | None, str | None]:
+    """``((t0, t1), None)``: the steady window [s] of a run that covered it, or ``(None, reason)``.
+
+    The window is the last :data:`STEADY_FRACTION` of the planned duration
+    (``attrs["duration_s"]``; files without it: the logged span of a completed
+    run). A run that stopped before its end (any status but ``completed``) has
+    no steady errors, with the reason saying when it stopped.
+    """
+    T = len(r.time)
+    if T == 0:
+        return None, "nothing was logged"
+    t_end = float(r.time[-1])
+    planned = r.attrs.get("duration_s")
+    if planned is None:
+        if r.status != "completed":
+            return None, f"run {r.status} at {t_end:.3g} s and its planned duration is not in the result"
+        planned = t_end + float(r.attrs.get("dt", 0.0))
+    planned = float(planned)
+    t0 = float(r.time[0]) + (1.0 - STEADY_FRACTION) * (planned - float(r.time[0]))
+    last = f"last {STEADY_FRACTION * (planned - float(r.time[0])):.3g} s"
+    if r.status != "completed":
+        stops = [e.time for e in r.events if np.isfinite(e.time) and e.kind not in _NOT_STOPS]
+        stop = stops[0] if stops else t_end
+        if stop < t0:
+            return None, f"run {r.status} at {stop:.3g} s, before the steady window ({last}, from {t0:.3g} s) began"
+        return None, f"run {r.status} at {stop:.3g} s, before the steady window ({last}) ended at {planned:.3g} s"
+    if not np.any(r.time >= t0):
+        return None, f"no sample logged in the steady window ({last}, from {t0:.3g} s)"
+    return (t0, planned), None
+
+
 def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict:
-    """Metrics of one run. Errors are taken against the logged desired trajectory;
-    "steady" means the maximum over the last 10 % of the logged samples."""
+    """Metrics of one run. Errors [m, rad] are taken against the logged desired trajectory;
+    the "steady" errors are the maxima over the steady window (:func:`steady_window`),
+    ``None`` for a run that did not cover it, with the reason in ``steady_reason``."""
     T = len(r.time)
     sim_time = float(r.time[-1] + r.attrs.get("dt", 0.0)) if T else 0.0
     wall = float(r.attrs.get("wall_time_s", float("nan")))
@@ -26,6 +62,7 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
         "scenario": scenario,
         "backend": r.attrs.get("backend", "pinocchio"),
         "implementation": r.attrs.get("implementation", "python"),
+        "chain_solver": r.attrs.get("chain_solver", ""),
         "controller": controller,
         "status": r.status,
         "sim_time_s": sim_time,
@@ -37,11 +74,14 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
         return m
     pos_err = np.linalg.norm(r.object_position - r.desired_position, axis=1)
     ang_err = rotation_angle_between(r.object_quat_wxyz, r.desired_quat_wxyz)
-    tail = slice(int(0.9 * T), T)
     m["max_position_error_m"] = float(np.nanmax(pos_err))
     m["max_orientation_error_rad"] = float(np.nanmax(ang_err))
-    m["steady_position_error_m"] = float(np.nanmax(pos_err[tail]))
-    m["steady_orientation_error_rad"] = float(np.nanmax(ang_err[tail]))
+    window, reason = steady_window(r)
+    tail = r.time >= window[0] if window is not None else None
+    m["steady_window_s"] = list(window) if window is not None else None
+    m["steady_position_error_m"] = float(np.nanmax(pos_err[tail])) if tail is not None else None
+    m["steady_orientation_error_rad"] = float(np.nanmax(ang_err[tail])) if tail is not None else None
+    m["steady_reason"] = reason
     m["funnel_ratio_max"] = _funnel_ratio(r, "e_s", "rho_s")
     m["velocity_funnel_ratio_max"] = _funnel_ratio(r, "e_v", "rho_v")
     ratios, urdf_ratios, peaks, sat, n = [], [], [], 0, 0

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -33,6 +35,16 @@ def _run_one(name: str, out: str, duration_scale: float) -> tuple[RunOutcome, fl
     return outcome, time.perf_counter() - t0
 
 
+def _stop_workers(ex: ProcessPoolExecutor) -> None:
+    """Kill the pool's worker processes (their runs are discarded with the staging folder):
+    an interrupted reproduction ends at once, not after the scenarios running or queued."""
+    for p in list((getattr(ex, "_processes", None) or {}).values()):
+        try:
+            os.kill(p.pid, signal.SIGKILL)
+        except (ProcessLookupError, TypeError):
+            pass
+
+
 @dataclass(frozen=True)
 class ReproduceSummary:
     """What ``reproduce`` produced: the report's path, the claims, one metrics row per scenario."""
@@ -43,26 +55,40 @@ class ReproduceSummary:
 
 
 def reproduce(
-    out: Path, jobs: int = 2, duration_scale: float = 1.0, on_done: Callable[[RunOutcome, float], None] | None = None
+    out: Path,
+    jobs: int = 2,
+    duration_scale: float = 1.0,
+    on_done: Callable[[RunOutcome, float], None] | None = None,
+    overwrite: bool = False,
 ) -> ReproduceSummary:
     """Run everything into ``out``. ``on_done(outcome, wall_s)`` is called as each scenario finishes.
 
-    Claims that do not hold are results, not errors.
+    ``out`` is staged and moved in whole (:mod:`coopmanip.io.outputs`); one
+    that holds files is refused unless ``overwrite``, and then only the files
+    coopmanip wrote there are replaced. Claims that do not hold are results,
+    not errors; an interrupted reproduction writes nothing.
     """
     if jobs < 1:
         raise BadInput(f"--jobs {jobs}: give at least 1")
-    staging = prepare_output(out)
+    st = prepare_output(out, overwrite=overwrite)
+    staging = st.path
     t0 = time.perf_counter()
     try:
         names = builtin_scenarios()
         metrics, walls = {}, {}
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        ex = ProcessPoolExecutor(max_workers=jobs)
+        try:
             futs = [ex.submit(_run_one, n, str(staging / n), duration_scale) for n in names]
             for f in as_completed(futs):
                 outcome, wall = f.result()
                 metrics[outcome.scenario], walls[outcome.scenario] = outcome.metrics, wall
                 if on_done is not None:
                     on_done(outcome, wall)
+        except BaseException:
+            _stop_workers(ex)  # e.g. Ctrl-C, or SIGTERM to this process only
+            raise
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
         results = {n: SimulationResult.load(staging / n / "results.h5") for n in names}
         figures: dict[str, list[Path]] = {}
         for n in names:
@@ -85,7 +111,9 @@ def reproduce(
                     "simulated s": f"{m['sim_time_s']:.3g}",
                     "wall s": f"{walls[n]:.1f}",
                     "max pos err m": f"{m.get('max_position_error_m', float('nan')):.3g}",
-                    "steady pos err m": f"{m.get('steady_position_error_m', float('nan')):.3g}",
+                    "steady pos err m": "-"
+                    if m.get("steady_position_error_m") is None
+                    else f"{m['steady_position_error_m']:.3g}",
                     "max orient err rad": f"{m.get('max_orientation_error_rad', float('nan')):.3g}",
                     "funnel ratio": "-" if m.get("funnel_ratio_max") is None else f"{m['funnel_ratio_max']:.3g}",
                     "velocity funnel ratio": "-"
@@ -113,8 +141,8 @@ def reproduce(
             figures,
             notes,
         )
-        commit_output(staging, Path(out))
+        commit_output(st)
     except BaseException:
-        discard_output(staging)
+        discard_output(st)
         raise
     return ReproduceSummary(Path(out) / "report.html", claims, metrics)

@@ -3,7 +3,9 @@
 ``coopmanip run``, ``coopmanip reproduce`` and any study call :func:`run`; it
 logs and never prints, and returns a :class:`RunOutcome`. Bad input raises
 :class:`~coopmanip.errors.InputError` before anything is written; a run that
-a controller stops or that diverges is an outcome (``status``), not an error.
+a controller stops or that diverges is an outcome (``status``), not an error;
+so is a run interrupted during the simulation (Ctrl-C, or SIGTERM in the CLI):
+what was simulated is written with ``status = "interrupted"`` (no figures).
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class RunOutcome:
     warnings: list[str] = field(default_factory=list)
     stops: list[Event] = field(default_factory=list)
     result: SimulationResult | None = None
+    #: the simulated duration asked for (s); ``metrics["sim_time_s"]`` is what was simulated
+    duration_s: float | None = None
 
     @property
     def completed(self) -> bool:
@@ -69,19 +73,30 @@ def run(
     figures: bool = True,
     progress: Callable[[float], None] | None = None,
     keep_result: bool = False,
+    overwrite: bool = False,
 ) -> RunOutcome:
     """Run ``scenario`` (a :class:`Scenario`, a built-in name or a TOML path) into ``out``.
 
     ``out`` receives ``results.h5``, ``metrics.json`` and ``figures/`` all at
-    once (staged, then moved in), or nothing on an error. ``progress(fraction)``
+    once (staged, then moved in; :mod:`coopmanip.io.outputs`), or nothing on an
+    error. An ``out`` that holds files is refused unless ``overwrite``; then
+    only the files coopmanip wrote there are replaced. ``progress(fraction)``
     is called during the simulation; ``keep_result`` keeps the
-    :class:`~coopmanip.io.results.SimulationResult` in the outcome.
+    :class:`~coopmanip.io.results.SimulationResult` in the outcome. A
+    :class:`KeyboardInterrupt` during the simulation gives an outcome with
+    ``status = "interrupted"`` (results.h5 and metrics.json of the simulated
+    part, no figures); at any other moment it propagates and nothing is written.
     """
     if isinstance(scenario, str):
         scenario, text = load_scenario(scenario)
     scn = with_duration(scenario, duration)
     out = Path(out)
-    staging = prepare_output(out)
+    staging = prepare_output(out, overwrite=overwrite)
+    for p in staging.stale:
+        if overwrite:
+            log.info("removed %s, the staging folder of a killed run", p)
+        else:
+            log.warning("%s is the staging folder of a killed run; `coopmanip clean` removes it", p)
     try:
         rs = build_run(scn, text)
         rep = check_run(rs)
@@ -90,6 +105,7 @@ def run(
         warnings = rs.warnings + rep.warnings
         for w in warnings:
             log.warning(w)
+        log.info("simulating %s for %g s", scn.name, scn.simulation.duration)
         res = simulate(
             rs.plant,
             rs.controllers,
@@ -102,23 +118,31 @@ def run(
             text,
             progress,
         )
-        res.save(staging / "results.h5")
+        res.save(staging.path / "results.h5")
         metrics = compute_metrics(res, scn.name, scn.controller.kind)
-        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        if figures:
+        (staging.path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if figures and res.status != "interrupted":
             scenario_figures(
                 res,
-                staging / "figures",
+                staging.path / "figures",
                 name=scn.name,
                 family=scn.outputs.figures,
                 controller=scn.controller.kind,
                 true_params=rs.true_params,
             )
-        commit_output(staging, out)
+        commit_output(staging)
     except BaseException:
         discard_output(staging)
         raise
     stops = [e for e in res.events if e.kind in STOP_KINDS]
     return RunOutcome(
-        scn.name, scn.controller.kind, out, res.status, metrics, warnings, stops, res if keep_result else None
+        scn.name,
+        scn.controller.kind,
+        out,
+        res.status,
+        metrics,
+        warnings,
+        stops,
+        res if keep_result else None,
+        float(scn.simulation.duration),
     )

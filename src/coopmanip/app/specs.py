@@ -11,11 +11,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 import pinocchio as pin
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from ..control.ppc import Funnel
 from ..conventions import matrix_from_quat, matrix_from_rpy
@@ -42,6 +42,7 @@ __all__ = [
     "FailureSpec",
     "SimulationSpec",
     "OutputSpec",
+    "CheckSpec",
     "TRAJECTORY_KINDS",
 ]
 
@@ -50,8 +51,41 @@ class ScenarioError(InputError):
     """Bad scenario input; ``str(e)`` is one line naming the field and the fix."""
 
 
+def _numbers(v) -> list[float]:
+    """The numbers in a field's value (scalars, nested tuples and lists); not in nested specs."""
+    if isinstance(v, bool) or v is None or isinstance(v, (str, BaseModel)):
+        return []
+    if isinstance(v, (int, float)):
+        return [float(v)]
+    if isinstance(v, (list, tuple)):
+        return [x for e in v for x in _numbers(e)]
+    return []
+
+
 class _Spec(BaseModel):
+    """Base of every scenario spec: unknown keys rejected, immutable, and every number finite.
+
+    ``positive_fields`` / ``nonnegative_fields`` name the fields (gains, ...) whose
+    numbers must be > 0 / >= 0. Number types are strict when a scenario file is
+    parsed (:func:`~coopmanip.app.scenario.parse_scenario`): no text or boolean
+    becomes a number; an integer is accepted where a float is expected.
+    """
+
     model_config = ConfigDict(extra="forbid", frozen=True)
+    positive_fields: ClassVar[frozenset[str]] = frozenset()
+    nonnegative_fields: ClassVar[frozenset[str]] = frozenset()
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _finite_numbers(cls, v, info: ValidationInfo):
+        xs = _numbers(v)
+        if not all(math.isfinite(x) for x in xs):
+            raise ValueError("must be finite numbers (no NaN or inf)")
+        if info.field_name in cls.positive_fields and not all(x > 0 for x in xs):
+            raise ValueError("must be positive (a gain or rate > 0)")
+        if info.field_name in cls.nonnegative_fields and not all(x >= 0 for x in xs):
+            raise ValueError("must be non-negative (>= 0)")
+        return v
 
 
 def _finite(v):
@@ -323,6 +357,13 @@ class SensorSpec(_Spec):
     delay_samples: Literal[0, 1] = 0
     seed: int = 0
 
+    @field_validator("delay_samples", mode="before")
+    @classmethod
+    def _not_bool(cls, v):
+        if isinstance(v, bool):  # True == 1 would pass the literal
+            raise ValueError("give 0 or 1 (a number of samples), not true/false")
+        return v
+
     @model_validator(mode="after")
     def _valid(self):
         self.to_domain()
@@ -351,12 +392,15 @@ class SimulationSpec(_Spec):
     ``saturate`` = false records the limit but does not clip (the paper's
     comparison PPC). ``log_every``: record every n-th step, and every step while
     ``t < log_dense_until`` (s). ``backend``: the physics engine, "pinocchio"
-    (the exact plant) or "mujoco" (the same scene in MuJoCo, soft welds)."""
+    (the exact plant) or "mujoco" (the same scene in MuJoCo, soft welds).
+    ``chain_solver``: how the Pinocchio plant solves the closed chain,
+    "blockwise" or "constraint_dynamics" (the same results to round-off;
+    default: each implementation's faster one, docs/plant.md)."""
 
     duration: float
     dt: float = 1e-3
     control_rate: float | None = None
-    scheme: Literal["rk4", "semi_implicit_euler"] = "rk4"
+    scheme: Literal["rk4", "rk3", "semi_implicit_euler"] = "rk4"
     torque_limit: Literal["urdf"] | float | list[list[float]] = "urdf"
     saturate: bool = True
     disturbances: DisturbanceSpec = DisturbanceSpec()
@@ -367,6 +411,7 @@ class SimulationSpec(_Spec):
     drift_tolerance: float = 1e-6
     backend: Literal["pinocchio", "mujoco"] = "pinocchio"
     implementation: Literal["compiled", "python"] | None = None
+    chain_solver: Literal["blockwise", "constraint_dynamics"] | None = None
 
     @model_validator(mode="after")
     def _valid(self):
@@ -386,6 +431,18 @@ class SimulationSpec(_Spec):
             failures=[f.to_domain() for f in self.failures],
             torque_limits=torque_limits,
         )
+
+
+class CheckSpec(_Spec):
+    """What ``coopmanip check`` (and every run) enforces beyond the schema: ``collision_margin``
+    (m), the smallest distance allowed between two collision bodies along the desired
+    trajectory, and ``collisions`` = "refuse" (a problem: the run does not start) or "warn"
+    (listed as warnings; for scenarios that knowingly ignore collisions, with a deviation
+    saying so)."""
+
+    positive_fields = frozenset({"collision_margin"})
+    collision_margin: float = 0.01
+    collisions: Literal["refuse", "warn"] = "refuse"
 
 
 class OutputSpec(_Spec):

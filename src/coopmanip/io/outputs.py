@@ -1,29 +1,72 @@
-"""Writing outputs so that a reader never sees half of them.
+"""Writing outputs so that a reader never sees half of them and no one's files are lost.
 
 * :func:`atomic_write`: one file, written under a hidden temporary name beside
   it and renamed into place (results, figures, the report all go through it).
 * :func:`prepare_output` / :func:`commit_output` / :func:`discard_output`: a
-  whole output folder staged and moved in at once, so that a failed or
-  interrupted command leaves nothing behind.
+  whole output folder staged in a hidden ``.NAME.partial-PID-XXXX`` folder and
+  moved in at once, so that a failed or interrupted command leaves nothing
+  behind. Around them:
+
+  - a lock (``.NAME.lock``, ``flock``: released by the kernel when the
+    process dies, even by SIGKILL) makes a second command into the same
+    folder fail at once with :class:`BusyOutput`;
+  - an existing non-empty folder is refused unless ``overwrite``; then only
+    files coopmanip wrote there are replaced or removed: the folder's
+    manifest (``.coopmanip-manifest.json``, the relative paths of every file
+    the last command wrote) says which; anything else (a user's own file,
+    e.g. under ``figures/``) is kept;
+  - staging folders of killed commands (their PID is no longer running) are
+    *stale*: :func:`stale_partials` names them, ``overwrite`` and
+    :func:`clean_output` remove them.
+
+A new folder is moved in with one ``rename``; into an existing folder each
+file is renamed into place (each file atomic; the manifest is written before
+and after, so an interrupted commit never makes a written file look like a
+user's).
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
+import json
+import logging
 import os
+import re
 import shutil
-import tempfile
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
 
-__all__ = ["BadInput", "atomic_write", "prepare_output", "commit_output", "discard_output"]
+__all__ = [
+    "BadInput",
+    "BusyOutput",
+    "MANIFEST",
+    "Staging",
+    "atomic_write",
+    "prepare_output",
+    "commit_output",
+    "discard_output",
+    "stale_partials",
+    "clean_output",
+]
+
+log = logging.getLogger(__name__)
+
+#: The file in an output folder listing what coopmanip wrote there (relative paths).
+MANIFEST = ".coopmanip-manifest.json"
 
 
 class BadInput(InputError):
     """A bad output folder or command-line value (an :class:`~coopmanip.errors.InputError`)."""
+
+
+class BusyOutput(BadInput):
+    """Another coopmanip process holds the output folder's lock."""
 
 
 @contextmanager
@@ -46,42 +89,294 @@ def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
-def prepare_output(out: Path) -> Path:
-    """A fresh staging folder for ``out``; refuses unwritable targets before any work.
+# --- where things go ---------------------------------------------------------------------
 
-    The staging folder sits inside ``out`` when it exists, else in the nearest
-    existing ancestor, so that nothing (not even missing parents) is created
-    under the final name until :func:`commit_output`.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out}: exists and is not a folder; give a folder path")
-    anchor = out
+
+def _abs(out: str | os.PathLike) -> Path:
+    return Path(os.path.abspath(out))
+
+
+def _home(out: Path) -> Path:
+    """Where ``out``'s lock and staging folders live: ``out`` itself when it is a folder,
+    else its nearest existing ancestor (nothing is created under the final name before
+    the commit)."""
+    if out.is_dir():
+        return out
+    anchor = out.parent
     while not anchor.exists():
         anchor = anchor.parent
-    if not anchor.is_dir() or not os.access(anchor, os.W_OK | os.X_OK):
-        raise BadInput(f"--out {out}: {anchor} is not a writable folder; choose a folder you can write to")
+    return anchor
+
+
+def _partial_re(name: str) -> re.Pattern:
+    return re.compile(rf"^\.{re.escape(name)}\.partial-(?:(\d+)-)?")
+
+
+def _own_entry(name: str, entry: str) -> bool:
+    """A lock or staging entry of the output folder called ``name`` (not its content)."""
+    return entry == f".{name}.lock" or _partial_re(name).match(entry) is not None
+
+
+def _pid_alive(pid: int) -> bool:
     try:
-        return Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=anchor))
-    except OSError as e:
-        raise BadInput(f"--out {out}: cannot create files there ({e.strerror}); choose a writable folder") from None
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
 
 
-def commit_output(staging: Path, out: Path) -> None:
-    """Move the staged files into ``out`` (the whole folder when ``out`` did not exist)."""
-    out = Path(out)
+def stale_partials(out: str | os.PathLike) -> list[Path]:
+    """Staging folders of ``out`` left by commands that were killed (their PID is not running).
+
+    Looked for in ``out`` (when it is a folder) and in its nearest existing
+    ancestor, the two places :func:`prepare_output` puts them. A staging
+    folder without a PID in its name (older versions) counts as stale.
+    """
+    out = _abs(out)
+    pat = _partial_re(out.name)
+    places = {_home(out)}
     if out.is_dir():
-        for p in staging.iterdir():
-            target = out / p.name
-            if target.is_dir():
-                shutil.rmtree(target)
-            os.replace(p, target)
-        staging.rmdir()
-    else:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(staging, out)
+        places.add(out.parent)
+    found = []
+    for place in sorted(places):
+        try:
+            entries = list(place.iterdir())
+        except OSError:
+            continue
+        for p in entries:
+            m = pat.match(p.name)
+            if m and p.is_dir() and not (m.group(1) and _pid_alive(int(m.group(1)))):
+                found.append(p)
+    return sorted(found)
 
 
-def discard_output(staging: Path | None) -> None:
-    if staging is not None and staging.exists():
-        shutil.rmtree(staging, ignore_errors=True)
+# --- the lock ------------------------------------------------------------------------------
+
+
+class _Lock:
+    """An exclusive, non-blocking ``flock`` on ``path``; the file holds the owner's PID.
+
+    Released (and the file unlinked) by :meth:`release`, or by the kernel when
+    the process dies; a leftover file is then merely unlocked. After locking,
+    the file is checked to be still the one at ``path`` (another process may
+    have unlinked it between our open and our lock).
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.fd: int | None = None
+
+    def acquire(self, what: str) -> None:
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    raise BusyOutput(
+                        f"{what}: another coopmanip command (pid {owner}) is writing there; "
+                        "wait for it to finish or choose another folder"
+                    ) from None
+                raise
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        try:
+            self.path.unlink()
+        except FileNotFoundError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+
+
+# --- staging and committing ----------------------------------------------------------------
+
+
+@dataclass
+class Staging:
+    """A staged output: ``path`` is written to, then :func:`commit_output` moves it to ``out``.
+
+    ``stale`` lists stale staging folders found (and, with ``overwrite``,
+    removed); ``replaced_foreign`` lists files at ``out`` that the manifest did
+    not list but that a new file of the same name replaced (filled by the commit).
+    """
+
+    out: Path
+    path: Path
+    overwrite: bool
+    lock: _Lock
+    stale: list[Path] = field(default_factory=list)
+    replaced_foreign: list[Path] = field(default_factory=list)
+
+
+def _writable(anchor: Path) -> bool:
+    return anchor.is_dir() and os.access(anchor, os.W_OK | os.X_OK)
+
+
+def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out") -> Staging:
+    """Lock ``out`` and make a fresh staging folder for it; refuses bad targets before any work.
+
+    Refused (:class:`BadInput`, the message naming ``option``): a path that is
+    a file, an unwritable place, a folder that holds files unless
+    ``overwrite``; :class:`BusyOutput` when another command holds the lock.
+    With ``overwrite``, stale staging folders are removed.
+    """
+    shown = Path(out)
+    out = _abs(out)
+    what = f"{option} {shown}"
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{what}: exists and is not a folder; give a folder path")
+    home = _home(out)
+    if not _writable(home):
+        raise BadInput(f"{what}: {home} is not a writable folder; choose a folder you can write to")
+    lock = _Lock(home / f".{out.name}.lock")
+    try:
+        lock.acquire(what)
+    except OSError as e:
+        raise BadInput(f"{what}: cannot create files there ({e.strerror}); choose a writable folder") from None
+    try:
+        if out.is_dir() and not overwrite:
+            content = sorted(
+                (p.name for p in out.iterdir() if not _own_entry(out.name, p.name)), key=lambda n: (n[0] == ".", n)
+            )
+            if content:
+                listed = ", ".join(content[:3]) + (", ..." if len(content) > 3 else "")
+                raise BadInput(
+                    f"{what}: the folder already holds files ({listed}); give --overwrite to replace what "
+                    "coopmanip wrote there (your own files are kept), or choose another folder"
+                )
+        stale = stale_partials(out)
+        if overwrite:
+            for p in stale:
+                log.info("removing the stale staging folder %s", p)
+                shutil.rmtree(p, ignore_errors=True)
+        path = home / f".{out.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            path.mkdir()  # (not mkdtemp: the folder moved in gets the umask's mode, not 0700)
+        except OSError as e:
+            raise BadInput(f"{what}: cannot create files there ({e.strerror}); choose a writable folder") from None
+    except BaseException:
+        lock.release()
+        raise
+    return Staging(out, path, overwrite, lock, stale)
+
+
+def _files(root: Path) -> list[str]:
+    """Relative POSIX paths of every file (and symlink) under ``root``, the manifest at its top excepted."""
+    out = []
+    for dirpath, _dirs, files in os.walk(root):
+        for f in files:
+            rel = (Path(dirpath) / f).relative_to(root).as_posix()
+            if rel != MANIFEST:
+                out.append(rel)
+    return sorted(out)
+
+
+def _read_manifest(folder: Path) -> set[str]:
+    """The files coopmanip wrote into ``folder`` last time (empty without a valid manifest)."""
+    try:
+        files = json.loads((folder / MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return set()
+    ok = set()
+    for f in files if isinstance(files, list) else []:
+        p = Path(str(f))
+        if not p.is_absolute() and ".." not in p.parts and p.parts:
+            ok.add(p.as_posix())
+    return ok
+
+
+def _write_manifest(folder: Path, files: list[str]) -> None:
+    from .. import __version__
+
+    with atomic_write(folder / MANIFEST) as tmp:
+        tmp.write_text(json.dumps({"written_by": f"coopmanip {__version__}", "files": sorted(files)}, indent=1) + "\n")
+
+
+def commit_output(staging: Staging) -> None:
+    """Move the staged files to ``staging.out`` and release the lock.
+
+    A new folder is renamed into place whole. Into an existing folder, each
+    staged file replaces the file of that name; files the previous manifest
+    listed that this command did not write are removed; every other file is
+    kept. The new manifest lists exactly the files this command wrote.
+    """
+    out, src = staging.out, staging.path
+    try:
+        new = _files(src)
+        if not out.is_dir():
+            _write_manifest(src, new)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, out)
+            return
+        old = _read_manifest(out)
+        _write_manifest(out, sorted(old | set(new)))  # an interrupted commit leaves every file ours
+        for rel in new:
+            target = out / rel
+            if rel not in old and (target.exists() or target.is_symlink()):
+                staging.replaced_foreign.append(target)
+                log.warning("replaced %s (not listed in %s as written by coopmanip)", target, MANIFEST)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if target.is_dir() and not target.is_symlink():
+                raise BadInput(f"--out {out}: {rel} is a folder where coopmanip writes a file; move it away")
+            os.replace(src / rel, target)
+        for rel in sorted(old - set(new)):
+            target = out / rel
+            if target.is_file() or target.is_symlink():
+                target.unlink()
+            parent = target.parent
+            while parent != out and parent.is_dir() and not any(parent.iterdir()):
+                parent.rmdir()
+                parent = parent.parent
+        _write_manifest(out, new)
+        shutil.rmtree(src, ignore_errors=True)
+    finally:
+        staging.lock.release()
+
+
+def discard_output(staging: Staging | None) -> None:
+    """Remove the staging folder and release the lock (nothing is written to ``out``)."""
+    if staging is None:
+        return
+    if staging.path.exists():
+        shutil.rmtree(staging.path, ignore_errors=True)
+    staging.lock.release()
+
+
+def clean_output(out: str | os.PathLike) -> list[Path]:
+    """Remove ``out``'s stale staging folders (left by killed commands); returns what was removed.
+
+    Takes ``out``'s lock first (:class:`BusyOutput` while a command writes
+    there); the folder's own files are not touched.
+    """
+    shown = Path(out)
+    out = _abs(out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"clean {shown}: not a folder; give an output folder")
+    home = _home(out)
+    lock = _Lock(home / f".{out.name}.lock")
+    if not _writable(home):
+        raise BadInput(f"clean {shown}: {home} is not a writable folder")
+    lock.acquire(f"clean {shown}")
+    try:
+        stale = stale_partials(out)
+        for p in stale:
+            shutil.rmtree(p, ignore_errors=True)
+        return stale
+    finally:
+        lock.release()

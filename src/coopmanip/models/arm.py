@@ -42,6 +42,7 @@ __all__ = [
     "manipulability",
     "jacobian_condition",
     "nullspace_projector",
+    "joint_label",
 ]
 
 log = logging.getLogger(__name__)
@@ -151,8 +152,8 @@ def load_arm(
     _place_base(model, X_WB)
     if not model.existFrame(desc.ee_frame):
         raise InputError(
-            f"ee_frame {desc.ee_frame!r} is not a frame of {robot!r}; frames: "
-            + ", ".join(f.name for f in model.frames if f.name != "universe")
+            f"ee_frame {desc.ee_frame!r} is not a frame of {robot!r}; give one of its link frames: "
+            + ", ".join(f.name for f in model.frames if f.type == pin.FrameType.BODY and f.name != "universe")
         )
     fid = model.getFrameId(desc.ee_frame)
     return ArmModel(desc.name, model, desc.ee_frame, fid, X_WB.copy(), desc.task, desc, max_condition)
@@ -366,31 +367,96 @@ def inverse_kinematics(
     X_target: pin.SE3,
     q0: np.ndarray | None = None,
     tol: float = 1e-10,
-    max_iter: int = 200,
+    max_iter: int = 1000,
     damping: float = 1e-6,
 ) -> IKResult:
     """Damped least-squares Newton iteration on SE(3) for ``X_WE = X_target``.
 
     Only the task coordinates are matched (for a planar arm: x, z and pitch).
     Warm-started at ``q0`` (default: the robot's home). Steps are taken with
-    ``pin.integrate`` and clipped to the URDF joint limits.
+    ``pin.integrate`` and kept inside the URDF joint limits: a joint at a
+    limit whose step points outward is frozen for that step and the step is
+    solved with the others (an active set), so that the iteration does not
+    stall on a clipped limit. It stops when the error is below ``tol``, after
+    ``max_iter`` iterations, or when 50 iterations in a row reduce the error
+    by less than 1e-3 of itself. On failure ``message`` says what blocks it:
+    the joints at their limits (1-based, with their URDF names) and the
+    target's distance from the first joint against the arm's reach (m).
     """
     q = arm.home() if q0 is None else np.array(q0, dtype=float)
     lo, hi = arm.position_lower, arm.position_upper
     bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    if arm.nq == arm.nv:
+        q[bounded] = np.clip(q[bounded], lo[bounded], hi[bounded])
     P = arm.task.P
     err = np.inf
+    best, stall = np.inf, 0
+    it = 0
     for it in range(1, max_iter + 1):
         X = ee_placement(arm, data, q)
         e = P @ _pose_error_W(X, X_target)
         err = float(np.linalg.norm(e))
         if err < tol:
             return IKResult(q, True, err, it)
+        if err < best * (1 - 1e-3):
+            best, stall = err, 0
+        else:
+            stall += 1
+            if stall >= 50:
+                break
         J = task_jacobian(arm, data, q)
-        dq = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(J.shape[0]), e)
+        free = np.ones(arm.nv, dtype=bool)
+        for _ in range(arm.nv):
+            Jf = J[:, free]
+            dq = np.zeros(arm.nv)
+            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping * np.eye(J.shape[0]), e)
+            if arm.nq != arm.nv:
+                break
+            out = bounded & free & (((q <= lo) & (dq < 0)) | ((q >= hi) & (dq > 0)))
+            if not np.any(out) or np.count_nonzero(free & ~out) == 0:
+                break
+            free &= ~out
         step = np.linalg.norm(dq)
         if step > 0.5:
             dq *= 0.5 / step
         q = pin.integrate(arm.model, q, dq)
         q[bounded] = np.clip(q[bounded], lo[bounded], hi[bounded])
-    return IKResult(q, False, err, max_iter, f"IK did not converge: task error {err:.3g} after {max_iter} iterations")
+    return IKResult(q, False, err, it, _ik_blocker(arm, data, q, X_target, err, it))
+
+
+def joint_label(arm: ArmModel, k: int) -> str:
+    """``"joint 4 (panda_joint4)"``: 1-based joint number and its URDF name, for the ``k``-th
+    velocity coordinate (0-based)."""
+    m = arm.model
+    for j in range(1, m.njoints):
+        if m.idx_vs[j] <= k < m.idx_vs[j] + m.nvs[j]:
+            return f"joint {k + 1} ({m.names[j]})"
+    return f"joint {k + 1}"
+
+
+def _reach(arm: ArmModel) -> float:
+    """An upper bound (m) of the end-effector's distance from the first joint: the sum of the link offsets."""
+    m = arm.model
+    r = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(2, m.njoints))
+    return r + float(np.linalg.norm(m.frames[arm.ee_frame_id].placement.translation))
+
+
+def _ik_blocker(arm: ArmModel, data: ArmData, q: np.ndarray, X_target: pin.SE3, err: float, it: int) -> str:
+    """What keeps :func:`inverse_kinematics` from the target: joints at limits, or the distance."""
+    lo, hi = arm.position_lower, arm.position_upper
+    parts = []
+    if arm.nq == arm.nv:
+        tol = 1e-9
+        for k in range(arm.nv):
+            if np.isfinite(lo[k]) and q[k] <= lo[k] + tol:
+                parts.append(f"{joint_label(arm, k)} at its lower limit {lo[k]:.4g} rad")
+            elif np.isfinite(hi[k]) and q[k] >= hi[k] - tol:
+                parts.append(f"{joint_label(arm, k)} at its upper limit {hi[k]:.4g} rad")
+    pin.forwardKinematics(arm.model, data.pin_data, q)
+    shoulder = data.pin_data.oMi[1].translation if arm.model.njoints > 1 else arm.X_WB.translation
+    dist = float(np.linalg.norm(X_target.translation - shoulder))
+    reach = _reach(arm)
+    if dist > reach:
+        parts.append(f"the target is {dist:.3f} m from the first joint, beyond the arm's reach of {reach:.3f} m")
+    why = "; ".join(parts) if parts else f"the target is {dist:.3f} m from the first joint (reach {reach:.3f} m)"
+    return f"IK stopped at task error {err:.3g} after {it} iterations: {why}"

@@ -48,11 +48,11 @@ def solve_chain_state(
     qs, vs, iks = [], [], []
     for i, (arm, data, grasp) in enumerate(zip(arms, datas, grasps)):
         target = X_WO * grasp.X_OE
-        res = inverse_kinematics(arm, data, target, q0[i], tol=tol, max_iter=500)
+        res = inverse_kinematics(arm, data, target, q0[i], tol=tol)
         if not res.success:
             raise ChainInfeasibleError(
                 f"agent {i} ({arm.name}): cannot reach its grasp at the object pose "
-                f"(IK task error {res.error:.3g}); move its base closer or change the grasp"
+                f"({res.message}); move its base closer or change the grasp"
             )
         J = task_jacobian(arm, data, res.q)
         p_EO_W = X_WO.rotation @ grasp.p_EO_O

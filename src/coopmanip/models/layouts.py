@@ -2,7 +2,10 @@
 
 These are not the paper's scenarios (those are scenario files); they are
 small, well-conditioned layouts: every arm is far from singularities and
-joint limits at the returned object pose.
+joint limits at the returned object pose; the robots' collision bodies
+(``coopmanip.models.collision``) of ``four_ur5_box`` stay at least 1 cm apart
+there, those of ``paper_four_ur5`` do not touch along the paper's trajectory
+(see its docstring).
 """
 
 from __future__ import annotations
@@ -94,15 +97,27 @@ def paper_four_ur5(mass: float = 2.0, size: tuple[float, float, float] = (0.3, 0
     """Four UR5 holding a box for the paper's simulation (values the paper leaves open).
 
     The box (default 0.3 x 0.3 x 0.1 m, 2 kg) is grasped on its +-y faces at
-    x = +-0.1 m, tool z into the box, tool x along the box's z. At the paper's
+    x = +-0.125 m, tool z into the box, tool x along the box's z. At the paper's
     initial pose (roll -pi) the box's y axis is horizontal, so the desired
     pitch motion turns the box about the grasps' approach axes (UR5 wrist 3).
-    Bases stand on the floor (z = 0), 0.55 m beyond each grasp point along
-    the approach axis. Chosen by a search over grasp spacing, stand-off and
-    base height (``benchmarks/layout_search.py``) that minimizes the worst
-    task-Jacobian condition number along the whole adaptive trajectory (pitch
-    amplitude pi/6): 12.7 (1-norm), with at least 0.53 rad to every joint limit. ``X_WO`` is the paper's
-    ``x_O(0) = [-0.225, -0.612, 0.161, -pi, pi/3, 0]``.
+    Bases stand on the floor (z = 0), facing the box, 0.5 m beyond each grasp
+    point along the approach axis and 0.35 m further out along the box's x,
+    away from the neighbour on the same side (the two bases of a side stand
+    0.825 m apart).
+
+    Chosen by ``benchmarks/layout_search.py`` (grasp spacing, stand-off, splay,
+    base height; IK along the whole adaptive trajectory, pitch amplitude pi/6,
+    every 0.25 s; collision bodies from the URDF meshes): no layout of this
+    family keeps 1 cm between all bodies, because at pitch pi/2 the two grasp
+    points of a face stand one above the other and the two forearms must pass
+    close to each other or to the box. This one has no contact at any sample
+    (smallest clearance 0.6 mm: the forearm of agent 0 and the box at t = 31.8 s), worst
+    task-Jacobian condition number 20.8 (2-norm), at least 0.81 rad to every
+    joint limit. The former layout (x = +-0.1 m, stand-off 0.55 m, no splay)
+    had the two bases of a side 0.1 m apart, overlapping by 0.024 m, and upper
+    arm and forearm of neighbours passing 0.125 m through each other. The paper
+    scenarios therefore set ``[check] collisions = "warn"`` (a deviation).
+    ``X_WO`` is the paper's ``x_O(0) = [-0.225, -0.612, 0.161, -pi, pi/3, 0]``.
     """
     from ..conventions import matrix_from_rpy
 
@@ -116,10 +131,11 @@ def paper_four_ur5(mass: float = 2.0, size: tuple[float, float, float] = (0.3, 0
             z_E = np.array([0.0, -sy, 0.0])
             x_E = np.array([0.0, 0.0, 1.0])
             R_OE = np.column_stack((x_E, np.cross(z_E, x_E), z_E))
-            g = Grasp.from_object_point(np.array([0.1 * sx, size[1] / 2 * sy, 0.0]), R_OE)
+            g = Grasp.from_object_point(np.array([0.125 * sx, size[1] / 2 * sy, 0.0]), R_OE)
             p_E = (X_ref * g.X_OE).translation
             side = np.sign(p_E[1] - X_ref.translation[1])
-            p_B = np.array([p_E[0], p_E[1] + side * 0.55, 0.0])
+            out = np.sign(p_E[0] - X_ref.translation[0])
+            p_B = np.array([p_E[0] + out * 0.35, p_E[1] + side * 0.5, 0.0])
             grasps.append(g)
             arms.append(load_arm("ur5", pin.SE3(_yaw(-side * np.pi / 2), p_B)))
     return Layout(arms, grasps, obj, X_WO)

@@ -11,7 +11,14 @@ from ..errors import InputError
 from .task import PLANAR_XZ_PITCH, SPATIAL, TaskSpace
 from .widowx import PlanarWidowXParameters
 
-__all__ = ["RobotDescription", "ROBOTS", "describe_robot", "example_robot_data_dir", "UnknownRobotError"]
+__all__ = [
+    "RobotDescription",
+    "ROBOTS",
+    "describe_robot",
+    "example_robot_data_dir",
+    "UnknownRobotError",
+    "urdf_link_frames",
+]
 
 
 class UnknownRobotError(InputError):
@@ -87,6 +94,17 @@ def _registry() -> dict[str, RobotDescription]:
 ROBOTS: tuple[str, ...] = ("ur3", "ur5", "ur10", "panda", "xarm7", "z1", "planar_widowx")
 
 
+def urdf_link_frames(urdf: Path | str) -> list[str]:
+    """The link (body) frame names of a URDF, in file order: the candidates for ``ee_frame``."""
+    import pinocchio as pin
+
+    try:
+        model = pin.buildModelFromUrdf(str(urdf))
+    except (ValueError, RuntimeError) as e:
+        raise UnknownRobotError(f"robot {str(urdf)!r}: the URDF cannot be read ({e}); fix the file") from None
+    return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.name != "universe"]
+
+
 def describe_robot(robot: str, ee_frame: str | None = None) -> RobotDescription:
     """Resolve a shipped robot name or a URDF path.
 
@@ -101,7 +119,10 @@ def describe_robot(robot: str, ee_frame: str | None = None) -> RobotDescription:
     path = Path(robot)
     if path.suffix.lower() == ".urdf" and path.is_file():
         if ee_frame is None:
-            raise UnknownRobotError(f"robot {robot!r}: a URDF path needs ee_frame (the end-effector frame name)")
+            raise UnknownRobotError(
+                f"robot {robot!r}: a URDF path needs ee_frame (the end-effector frame name); "
+                f"its link frames: {', '.join(urdf_link_frames(path))}"
+            )
         return RobotDescription(str(path), path.resolve(), ee_frame, (), SPATIAL, None, (path.resolve().parent,))
     raise UnknownRobotError(
         f"robot {robot!r} is unknown: use one of {', '.join(ROBOTS)} or a path to an existing .urdf file"

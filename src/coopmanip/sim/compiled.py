@@ -29,6 +29,7 @@ Python loop, the Python controller objects are left in their initial state
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import time as _time
 from collections.abc import Callable, Sequence
@@ -52,6 +53,8 @@ MISSING_HINT = "install the compiled core with `make core` (C++ compiler and PyP
 #: The Python loop's event logger (sim/events.py): the compiled loop reports there too.
 
 _FIX = 'use implementation = "python"'
+
+_log = logging.getLogger(__name__)
 
 
 @functools.cache
@@ -226,7 +229,7 @@ def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbance
     failures = sorted(config.failures, key=lambda f: f.time)  # AgentBank.pending
     s = config.sensor
     loop = cc.Loop(
-        cc.plant_from_python(plant),
+        cc.plant_from_python(plant, config.solver()),
         [c.law for c in compiled],
         np.array(q0, dtype=float),
         np.array(v0, dtype=float),
@@ -268,7 +271,8 @@ def simulate_compiled(
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """:func:`~coopmanip.sim.runner.simulate` in the compiled core (same arguments, same result,
-    ``attrs["implementation"] = "compiled"``)."""
+    ``attrs["implementation"] = "compiled"``). A :class:`KeyboardInterrupt` is seen between chunks
+    (at most 1000 steps) and ends the run as ``status = "interrupted"`` with the steps done so far."""
     loop, noise, limits = build_loop(plant, controllers, q0, v0, config, disturbances, distribution)
     n_steps = config.n_steps
 
@@ -276,29 +280,37 @@ def simulate_compiled(
     # returns to Python (Ctrl-C is seen there).
     chunk = 100 if progress is not None else 1000
     reported = 0
+    status = None  # the loop's own
     wall0 = _time.perf_counter()
-    while not loop.ended:
-        n = max(1, min(chunk, n_steps - loop.k))
-        noise.provide(loop, loop.k, n)
-        loop.run(n)
-        evs = loop.events
-        for e in evs[reported:]:
-            log_event(_event(e))
-        reported = len(evs)
-        if progress is not None and not loop.ended:
-            progress(loop.k / n_steps)
+    try:
+        while not loop.ended:
+            n = max(1, min(chunk, n_steps - loop.k))
+            noise.provide(loop, loop.k, n)
+            loop.run(n)
+            evs = loop.events
+            for e in evs[reported:]:
+                log_event(_event(e))
+            reported = len(evs)
+            if progress is not None and not loop.ended:
+                progress(loop.k / n_steps)
+    except KeyboardInterrupt:  # seen between chunks: the logs hold every finished step
+        status = "interrupted"
+        _log.warning("simulation interrupted at step %d of %d", loop.k, n_steps)
     wall = _time.perf_counter() - wall0
-    if progress is not None:
+    if progress is not None and status is None:
         progress(1.0)
-    return _result(plant, loop, config, trajectory, scenario, wall, limits)
+    return _result(plant, loop, config, trajectory, scenario, wall, limits, status)
 
 
 def _event(e) -> Event:
     return Event(e.time, e.kind, e.message, e.agent, e.value, e.quantity)
 
 
-def _result(plant, loop, config: SimulationConfig, trajectory, scenario: str, wall: float, limits) -> SimulationResult:
-    """The :class:`SimulationResult` of :meth:`Recorder.finish` from the loop's logs."""
+def _result(
+    plant, loop, config: SimulationConfig, trajectory, scenario: str, wall: float, limits, status: str | None = None
+) -> SimulationResult:
+    """The :class:`SimulationResult` of :meth:`Recorder.finish` from the loop's logs (``status``
+    replaces the loop's own, e.g. ``"interrupted"``)."""
     L = loop.logs()
     t = L["time"]
     T = len(t)
@@ -322,7 +334,7 @@ def _result(plant, loop, config: SimulationConfig, trajectory, scenario: str, wa
         agents,
         L["internal_wrench"],
         L["constraint_residual"],
-        loop.status,
+        loop.status if status is None else status,
         [_event(e) for e in loop.events],
         scenario,
         attrs,

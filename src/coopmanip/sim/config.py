@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from .integrate import SCHEMES
-from .plant import PlantModel
+from .plant import CHAIN_SOLVERS, PlantModel
 
 __all__ = ["AgentFailure", "SensorModel", "SimulationConfig", "BACKENDS", "IMPLEMENTATIONS"]
 
@@ -67,7 +67,9 @@ class SimulationConfig:
     the physics engine, ``"pinocchio"`` (the exact plant) or ``"mujoco"``
     (see :mod:`coopmanip.sim.engines`; RK4 only, no Coulomb friction).
     ``implementation``: ``"python"`` (the reference) or ``"compiled"`` (the
-    same loop in C++; Pinocchio engine only).
+    same loop in C++; Pinocchio engine only). ``chain_solver``: how the plant
+    solves the closed chain (:data:`~coopmanip.sim.plant.CHAIN_SOLVERS`);
+    ``None`` picks each implementation's faster one (:meth:`solver`).
 
     Field checks happen at construction (:class:`~coopmanip.errors.InputError`);
     :meth:`validate` adds the checks that need the plant.
@@ -87,6 +89,7 @@ class SimulationConfig:
     log_dense_until: float = 0.0
     backend: str = "pinocchio"
     implementation: str = "python"
+    chain_solver: str | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -106,9 +109,22 @@ class SimulationConfig:
                 'implementation "compiled" runs the Pinocchio plant only; use backend = "pinocchio" '
                 'or implementation = "python"'
             )
+        if self.chain_solver is not None and self.chain_solver not in CHAIN_SOLVERS:
+            raise InputError(f"chain_solver must be one of {', '.join(CHAIN_SOLVERS)}, not {self.chain_solver!r}")
         if not (isinstance(self.log_every, int) and self.log_every >= 1):
             raise InputError("log_every must be a positive integer")
         self.control_every()
+
+    def solver(self) -> str:
+        """The chain solver asked for: ``chain_solver``, else the implementation's faster one.
+
+        Block-wise in C++ (half a constraintDynamics call on four UR5, linear in
+        the number of arms); constraintDynamics in Python, where the block-wise
+        solve's many small calls cost more than one call of Pinocchio's.
+        """
+        if self.chain_solver is not None:
+            return self.chain_solver
+        return "blockwise" if self.implementation == "compiled" else "constraint_dynamics"
 
     @property
     def n_steps(self) -> int:

@@ -7,6 +7,10 @@ Schemes (``scheme=``):
     anywhere); four dynamics evaluations per step. Measured on the passive
     four-UR5 chain collapsing under gravity: relative energy error 3e-7
     after 2 s at h = 1 ms.
+  * ``"rk3"``: Kutta's third-order method, the same tangent-space stages
+    (``t + h/2`` and ``t + h``), three evaluations per step: on the same test,
+    relative energy error 6e-6 and the same configuration error against a
+    h = 0.25 ms RK4 reference as RK4 (2.5e-5 rad after 2 s; benchmarks/core_pieces.py).
   * ``"semi_implicit_euler"``: ``v+ = v + h a(q, v)``, ``q+ = q (+) h v+``;
     one evaluation per step but, on the same test, a 20 % energy error: the
     light UR5 wrist links make the chain stiff at 1 ms. Kept for comparison
@@ -30,7 +34,7 @@ from .plant import PlantAcceleration, PlantData, PlantModel, forward_dynamics, p
 
 __all__ = ["StepResult", "step", "SCHEMES"]
 
-SCHEMES = ("rk4", "semi_implicit_euler")
+SCHEMES = ("rk4", "rk3", "semi_implicit_euler")
 
 #: (t, q, v) -> (tau, object wrench in world or None), evaluated at each stage.
 Forcing = Callable[[float, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray | None]]
@@ -58,17 +62,26 @@ def step(
     m = plant.model
     tau, w = forcing(t, q, v)
     acc = forward_dynamics(plant, data, q, v, tau, w)
+    if scheme not in SCHEMES:
+        raise ValueError(f"integration scheme {scheme!r} unknown; use one of {', '.join(SCHEMES)}")
+
+    def f(ts: float, dq: np.ndarray, vv: np.ndarray) -> np.ndarray:
+        qq = pin.integrate(m, q, dq)
+        tt, ww = forcing(ts, qq, vv)
+        return forward_dynamics(plant, data, qq, vv, tt, ww, wrenches=False).a
+
+    a1 = acc.a
     if scheme == "semi_implicit_euler":
-        v1 = v + h * acc.a
+        v1 = v + h * a1
         q1 = pin.integrate(m, q, h * v1)
-    elif scheme == "rk4":
-
-        def f(ts: float, dq: np.ndarray, vv: np.ndarray) -> np.ndarray:
-            qq = pin.integrate(m, q, dq)
-            tt, ww = forcing(ts, qq, vv)
-            return forward_dynamics(plant, data, qq, vv, tt, ww, wrenches=False).a
-
-        a1 = acc.a
+    elif scheme == "rk3":
+        v2 = v + 0.5 * h * a1
+        a2 = f(t + 0.5 * h, 0.5 * h * v, v2)
+        v3 = v + h * (2.0 * a2 - a1)
+        a3 = f(t + h, h * (2.0 * v2 - v), v3)
+        q1 = pin.integrate(m, q, h / 6.0 * (v + 4.0 * v2 + v3))
+        v1 = v + h / 6.0 * (a1 + 4.0 * a2 + a3)
+    else:
         v2 = v + 0.5 * h * a1
         a2 = f(t + 0.5 * h, 0.5 * h * v, v2)
         v3 = v + 0.5 * h * a2
@@ -77,8 +90,6 @@ def step(
         a4 = f(t + h, h * v3, v4)
         q1 = pin.integrate(m, q, h / 6.0 * (v + 2 * v2 + 2 * v3 + v4))
         v1 = v + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
-    else:
-        raise ValueError(f"integration scheme {scheme!r} unknown; use one of {', '.join(SCHEMES)}")
     if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(v1))):
         raise FloatingPointError(f"non-finite plant state after the step from t = {t:.6f} s")
     if project:

@@ -32,9 +32,11 @@ from ..models.arm import ArmModel
 from ..models.chain import solve_chain_state
 from ..models.grasp import Grasp
 from ..models.object import GRAVITY_W, RigidObject
+from .blockwise import BlockwiseLayout, blockwise_dynamics, blockwise_layout, blockwise_projection
 
 __all__ = [
     "ArmTruth",
+    "CHAIN_SOLVERS",
     "PlantModel",
     "PlantData",
     "PlantAcceleration",
@@ -50,6 +52,11 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: How :func:`forward_dynamics` and :func:`project_to_constraints` solve the chain
+#: (:meth:`PlantModel.create_data`): arm by arm (:mod:`~coopmanip.sim.blockwise`, where
+#: the chain allows it), or Pinocchio's KKT factorization of the whole chain.
+CHAIN_SOLVERS = ("blockwise", "constraint_dynamics")
 
 
 @dataclass(frozen=True)
@@ -97,7 +104,25 @@ class PlantModel:
     def planar(self) -> bool:
         return self.arms[0].task.dim < 6
 
-    def create_data(self) -> PlantData:
+    def chain_solver(self, requested: str) -> str:
+        """The solver :meth:`create_data` uses for ``requested`` (one of :data:`CHAIN_SOLVERS`).
+
+        ``"blockwise"`` needs a spatial chain of arms with at least 6 joints each;
+        others keep ``"constraint_dynamics"``.
+        """
+        if requested not in CHAIN_SOLVERS:
+            raise ValueError(f"chain solver {requested!r} unknown; use one of {', '.join(CHAIN_SOLVERS)}")
+        if requested == "blockwise" and blockwise_layout(self) is None:
+            return "constraint_dynamics"
+        return requested
+
+    def create_data(self, solver: str = "constraint_dynamics") -> PlantData:
+        """Scratch space; ``solver`` chooses how the chain is solved (:meth:`chain_solver`).
+
+        Both solvers give the same accelerations, grasp wrenches and projections
+        to round-off (1e-14 relative, tests/sim/test_blockwise.py); in Python the
+        block-wise one is the slower (many small calls), in C++ the faster.
+        """
         # Planar arms leave the out-of-plane rows of the 6-D welds redundant (the
         # same three object coordinates held by every grasp): the constraint
         # Jacobian is rank-deficient and needs Pinocchio's proximal iterations
@@ -106,6 +131,7 @@ class PlantModel:
             pin.ProximalSettings(1e-13, 1e-13, 1e-6, 50) if self.planar else pin.ProximalSettings(1e-12, 1e-12, 0.0, 1)
         )
         d = PlantData(self.model.createData(), [c.createData() for c in self.constraints], prox=prox)
+        d.layout = blockwise_layout(self) if self.chain_solver(solver) == "blockwise" else None
         set_active_grasps(self, d, [True] * self.n_agents)
         return d
 
@@ -121,6 +147,8 @@ class PlantData:
     _cms: pin.StdVec_RigidConstraintModel = field(default_factory=pin.StdVec_RigidConstraintModel)
     _cds: pin.StdVec_RigidConstraintData = field(default_factory=pin.StdVec_RigidConstraintData)
     prox: pin.ProximalSettings = field(default_factory=lambda: pin.ProximalSettings(1e-12, 1e-12, 0.0, 1))
+    #: set when the chain is solved block-wise (:mod:`~coopmanip.sim.blockwise`)
+    layout: BlockwiseLayout | None = None
 
 
 def set_active_grasps(plant: PlantModel, data: PlantData, active: Sequence[bool]) -> None:
@@ -325,7 +353,14 @@ def forward_dynamics(
         t[plant.object_v] = np.concatenate((R.T @ object_wrench_W[:3], R.T @ object_wrench_W[3:]))
     else:
         t[plant.object_v] = 0.0
-    a = pin.constraintDynamics(m, d, q, v, t, data._cms, data._cds, data.prox)
+    # The block-wise solve falls back to Pinocchio's KKT factorization where an arm's
+    # block is not positive definite (a singular arm).
+    solved = blockwise_dynamics(plant, data.layout, data, q, v, t) if data.layout is not None else None
+    if solved is None:
+        a = pin.constraintDynamics(m, d, q, v, t, data._cms, data._cds, data.prox)
+        lams = [cd.contact_force.vector for cd in data._cds]
+    else:
+        a, lams = solved
     N = plant.n_agents
     wO = np.zeros((N, 6))
     wE = np.zeros((N, 6))
@@ -335,10 +370,10 @@ def forward_dynamics(
     for i in range(N):
         if not data.active[i]:
             continue
-        lam = data._cds[k].contact_force  # on the arm side, in the object frame at O
+        lam = lams[k]  # on the arm side, in the object frame at O: [force; moment]
         k += 1
-        wO[i, :3] = -(R @ lam.linear)
-        wO[i, 3:] = -(R @ lam.angular)
+        wO[i, :3] = -(R @ lam[:3])
+        wO[i, 3:] = -(R @ lam[3:])
         # wrench_O = J_Oi^T wrench_E  <=>  same force, moment n_E = n_O + p_EO_W x F.
         p_EO_W = R @ plant.grasps[i].p_EO_O
         wE[i, :3] = wO[i, :3]
@@ -398,6 +433,12 @@ def project_to_constraints(
     """
     if not any(data.active):
         return q, v
+    if data.layout is not None:
+
+        def residuals(qq: np.ndarray) -> np.ndarray:
+            return np.concatenate([pin.log6(e).vector for e in _grasp_errors(plant, data, qq)])
+
+        return blockwise_projection(plant, data.layout, data, q, v, residuals, tol, max_iter)
     Jc = cho = None
     for _ in range(max_iter):
         errs = _grasp_errors(plant, data, q)

@@ -13,11 +13,22 @@ from .config import SimulationConfig
 from .engines import Engine, EngineStep
 from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist
 
-__all__ = ["Recorder", "agent_attrs", "run_attrs"]
+__all__ = ["Recorder", "agent_attrs", "joint_names", "run_attrs"]
+
+
+def joint_names(model) -> list[str]:
+    """The names of a Pinocchio model's velocity coordinates, in order (the URDF joint names;
+    a joint with several coordinates gets ``name[k]``)."""
+    out: list[str] = []
+    for j in range(1, model.njoints):
+        nv = model.nvs[j]
+        out += [model.names[j]] if nv == 1 else [f"{model.names[j]}[{k}]" for k in range(nv)]
+    return out
 
 
 def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
-    """Agent ``i``'s attributes in a result: robot, frames, base and grasp poses, torque limits."""
+    """Agent ``i``'s attributes in a result: robot, frames, base and grasp poses, torque limits,
+    joint names and position limits (rad or m, from the URDF)."""
     arm, g = plant.arms[i], plant.grasps[i]
     return {
         "robot": arm.name,
@@ -28,18 +39,24 @@ def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
         "grasp_quat_wxyz": quat_from_matrix(g.X_EO.rotation),
         "torque_limit": np.asarray(limit, dtype=float),
         "urdf_effort_limit": arm.effort_limit,
+        "joint_names": ",".join(joint_names(arm.model)),
+        "position_lower": arm.position_lower,
+        "position_upper": arm.position_upper,
     }
 
 
 def run_attrs(plant: PlantModel, config: SimulationConfig, wall_s: float, backend: str, implementation: str) -> dict:
-    """A result's root attributes: wall time, steps, scheme, engine, implementation, task coordinates."""
+    """A result's root attributes: wall time, planned duration, steps, scheme, engine, implementation,
+    task coordinates."""
     return {
         "wall_time_s": wall_s,
+        "duration_s": float(config.duration),
         "dt": config.dt,
         "control_period_s": config.control_every() * config.dt,
         "scheme": config.scheme,
         "backend": backend,
         "implementation": implementation,
+        "chain_solver": plant.chain_solver(config.solver()) if backend == "pinocchio" else "",
         "task_coordinates": ",".join(plant.arms[0].task.coordinate_names),
     }
 

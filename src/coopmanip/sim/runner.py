@@ -12,6 +12,7 @@ none is silent.
 
 from __future__ import annotations
 
+import logging
 import time as _time
 from collections.abc import Callable, Sequence
 
@@ -30,6 +31,8 @@ from .plant import PlantModel
 from .recorder import Recorder
 
 __all__ = ["simulate"]
+
+log = logging.getLogger(__name__)
 
 
 def simulate(
@@ -51,6 +54,10 @@ def simulate(
     is logged as the desired motion; ``distribution`` defines the logged
     internal wrench (default Moore-Penrose). ``progress(fraction)`` is called
     every 100 steps.
+
+    A :class:`KeyboardInterrupt` (Ctrl-C; the CLI turns SIGTERM into one)
+    during the loop ends it: the result holds the steps logged so far, with
+    ``status = "interrupted"``.
     """
     config.validate(plant)
     if config.implementation == "compiled":
@@ -60,7 +67,7 @@ def simulate(
             plant, controllers, q0, v0, config, disturbances, trajectory, distribution, scenario, progress
         )
     bank = AgentBank(plant, controllers, config)
-    data = plant.create_data()
+    data = plant.create_data(config.solver())
     engine = make_engine(plant, data, config)
     rec = Recorder(plant, data, config, trajectory, distribution)
     events = EventLog(config.drift_tolerance)
@@ -69,34 +76,38 @@ def simulate(
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     status = "completed"
     wall0 = _time.perf_counter()
-    for k in range(n_steps):
-        t = k * dt
-        for f in bank.failures_due(t):
-            if f.mode == "release":
-                engine.release(f.agent)
-            events.failure(f, t)
-        try:
-            if k % every == 0:
-                bank.control(t, q, v, start=k == 0)
-            step = engine.step(t, q, v, dt, forcing)
-        except RunStop as e:
-            events.stop(e.event)
-            status = e.status
-            break
-        except (FloatingPointError, np.linalg.LinAlgError) as e:
-            events.non_finite(t + dt, str(e))
-            status = "diverged"
-            break
-        if config.logged(k):
-            events.residual(t, rec.record(t, q, v, step, bank))
-        q, v = step.q, step.v
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            events.non_finite(t + dt)
-            status = "diverged"
-            break
-        if progress is not None and k % 100 == 0:
-            progress((k + 1) / n_steps)
+    try:
+        for k in range(n_steps):
+            t = k * dt
+            for f in bank.failures_due(t):
+                if f.mode == "release":
+                    engine.release(f.agent)
+                events.failure(f, t)
+            try:
+                if k % every == 0:
+                    bank.control(t, q, v, start=k == 0)
+                step = engine.step(t, q, v, dt, forcing)
+            except RunStop as e:
+                events.stop(e.event)
+                status = e.status
+                break
+            except (FloatingPointError, np.linalg.LinAlgError) as e:
+                events.non_finite(t + dt, str(e))
+                status = "diverged"
+                break
+            if config.logged(k):
+                events.residual(t, rec.record(t, q, v, step, bank))
+            q, v = step.q, step.v
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                events.non_finite(t + dt)
+                status = "diverged"
+                break
+            if progress is not None and k % 100 == 0:
+                progress((k + 1) / n_steps)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM (the CLI turns it into this): keep what was logged
+        status = "interrupted"
+        log.warning("simulation interrupted; %d logged samples kept", rec.n)
     wall = _time.perf_counter() - wall0
-    if progress is not None:
+    if progress is not None and status != "interrupted":
         progress(1.0)
     return rec.finish(status, events.events, scenario, wall, engine, config, bank.limits)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +18,9 @@ from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
 from . import style
-from .data import _ADAPTIVE_KEYS, _ctrl, _result_coordinates, _units_label
-from .style import _figure, _inset_late, _legend_right, _lines
+from .data import _ADAPTIVE_KEYS, _agents_with, _ctrl, _result_coordinates, _units_label, _who
+from .markers import TIME_LABEL, mark_axes, mark_figure
+from .style import _agent_legend_handles, _agent_style, _figure, _inset_late, _legend_right, _lines
 from .torques import _torque_figure
 
 __all__ = ["adaptive_figures", "make_adaptive_figures"]
@@ -56,67 +57,69 @@ def _error_norm(est: np.ndarray, true) -> np.ndarray:
     return np.linalg.norm(est - true[None, :], axis=1)
 
 
-def _adaptive_error_figure(result: SimulationResult, agent: int, planar_view: bool, title: str) -> Figure:
-    c = _ctrl(result, agent, _ADAPTIVE_KEYS)
+def _column(key: str, j: int) -> Callable[[dict], np.ndarray]:
+    """Column ``j`` of internal ``key`` of one agent's internals."""
+    return lambda c: c[key][:, j]
+
+
+def _adaptive_error_figure(result: SimulationResult, agent: int | None, planar_view: bool, title: str) -> Figure:
+    """Pose and velocity errors of ``agent``, or of every agent (``None``: one line style per agent)."""
+    agents = _agents_with(result, agent, _ADAPTIVE_KEYS)
+    ctrls = {i: _ctrl(result, i, _ADAPTIVE_KEYS) for i in agents}
     t = np.asarray(result.time, dtype=float)
-    e_p, e_z, e_vf = c["e_p"], c["e_zeta"], c["e_vf"]
-    k = e_vf.shape[1]
+    k = ctrls[agents[0]]["e_vf"].shape[1]
     _, _, vnames, vunits = _result_coordinates(result, k)
     planar = planar_view and k == 3
     colors = [f"C{j}" for j in range(10)]
-    panels = []  # (title, ylabel, [(values, kwargs)])
-
     comps = [0, 2] if planar else [0, 1, 2]
-    panels.append(
+    eps_label = r"$e_{\varepsilon,y}$" if planar else r"$\|e_\varepsilon\|$"
+
+    def eps(c):
+        return c["e_zeta"][:, 2] if planar else np.linalg.norm(c["e_zeta"][:, 1:], axis=1)
+
+    # (title, ylabel, [(label, color, values of one agent's internals)])
+    panels: list[tuple[str, str, list[tuple[str, str, Callable[[dict], np.ndarray]]]]] = [
         (
             "(a) position errors $e_p(t)$",
             r"$e_p$ [m]",
-            [(e_p[:, j], {"color": colors[n], "label": f"$e_{{p,{'xyz'[j]}}}$"}) for n, j in enumerate(comps)],
-        )
-    )
-    panels.append(
+            [(f"$e_{{p,{'xyz'[j]}}}$", colors[n], _column("e_p", j)) for n, j in enumerate(comps)],
+        ),
         (
             r"(b) quaternion error $e_\varphi(t)$ (scalar part, target 1)",
             r"$e_\varphi$ [-]",
-            [(e_z[:, 0], {"color": colors[0], "label": r"$e_\varphi$"})],
-        )
-    )
-    if planar:
-        panels.append(
-            (
-                r"(b) quaternion error $e_\varepsilon(t)$ (vector part, target 0)",
-                r"$e_\varepsilon$ [-]",
-                [(e_z[:, 2], {"color": colors[1], "label": r"$e_{\varepsilon,y}$"})],
-            )
-        )
-    else:
-        panels.append(
-            (
-                r"(b) quaternion error $\|e_\varepsilon(t)\|$ (vector part, target 0)",
-                r"$\|e_\varepsilon\|$ [-]",
-                [(np.linalg.norm(e_z[:, 1:], axis=1), {"color": colors[1], "label": r"$\|e_\varepsilon\|$"})],
-            )
-        )
-    panels.append(
+            [(r"$e_\varphi$", colors[0], _column("e_zeta", 0))],
+        ),
         (
-            "(c) velocity errors $e_{v_f}(t)$",
+            (r"(c) quaternion error $e_\varepsilon(t)$" if planar else r"(c) quaternion error $\|e_\varepsilon(t)\|$")
+            + " (vector part, target 0)",
+            r"$e_\varepsilon$ [-]" if planar else r"$\|e_\varepsilon\|$ [-]",
+            [(eps_label, colors[1], eps)],
+        ),
+        (
+            "(d) velocity errors $e_{v_f}(t)$",
             f"$e_{{v_f}}$ [{_units_label(vunits)}]",
-            [
-                (e_vf[:, j], {"color": colors[j % 10], "label": f"$e_{{v_f,{vnames[j]}}}$ [{vunits[j]}]"})
-                for j in range(k)
-            ],
-        )
-    )
-
+            [(f"$e_{{v_f,{vnames[j]}}}$ [{vunits[j]}]", colors[j % 10], _column("e_vf", j)) for j in range(k)],
+        ),
+    ]
     fig, axs = _figure(len(panels), 1, (10, 2.5 * len(panels) + 0.6), title)
-    for ax, (ttl, ylab, ser) in zip(axs[:, 0], panels):
-        for y, kw in ser:
-            _lines(ax, t, y, [kw["label"]], color=kw["color"], lw=1.2)
+    for ax, (ttl, ylab, comps_) in zip(axs[:, 0], panels):
+        ser = []
+        for label, color, get in comps_:
+            for i in agents:
+                y = get(ctrls[i])
+                lab = label if i == agents[0] else f"{label} (agent {i})"
+                kw = {"color": color, "ls": _agent_style(i), "label": lab}
+                _lines(ax, t, y, [lab], color=color, ls=_agent_style(i), lw=1.2, gid=f"agent{i}")
+                ser.append((y, kw))
         ax.set_title(ttl, fontsize=9)
         ax.set_ylabel(ylab)
-        ax.set_xlabel("time t [s]")
+        ax.set_xlabel(TIME_LABEL)
         ax.grid(True, alpha=0.3)
-        _legend_right(ax)
+        handles = [ln for ln in ax.get_lines() if ln.get_gid() == f"agent{agents[0]}"]
+        if len(agents) > 1:
+            handles += _agent_legend_handles(agents)
+        _legend_right(ax, handles=handles)
+        mark_axes(ax, result.events)
         _inset_late(ax, t, ser)
     return fig
 
@@ -145,7 +148,15 @@ def _adaptation_figure(
             for i in idx:
                 true = tp["theta_i"][i] if tp.get("theta_i") is not None else None
                 lab = rf"$\|\hat\vartheta_{i} - \vartheta_{i}\|$" if true is not None else rf"$\|\hat\vartheta_{i}\|$"
-                _lines(ax, t, _error_norm(ctrls[i]["theta_hat"], true), [lab], color=colors[i % 10], lw=1.2)
+                _lines(
+                    ax,
+                    t,
+                    _error_norm(ctrls[i]["theta_hat"], true),
+                    [lab],
+                    color=colors[i % 10],
+                    lw=1.2,
+                    gid=f"agent{i}",
+                )
         if p in ("theta", "theta_O"):
             for i in idx:
                 true = tp.get("theta_O")
@@ -162,6 +173,7 @@ def _adaptation_figure(
                     color=colors[i % 10],
                     lw=1.0,
                     ls="--" if p == "theta" else "-",
+                    gid=f"agent{i}",
                 )
         if p == "d":
             for i in idx:
@@ -169,7 +181,7 @@ def _adaptation_figure(
                 if d_i is not None and d_i.shape[1] > 0:
                     true = tp["dbar_i"][i] if tp.get("dbar_i") is not None else None
                     lab = rf"$\|\hat d_{i} - \bar d_{i}\|$" if true is not None else rf"$\|\hat d_{i}\|$"
-                    _lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2)
+                    _lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2, gid=f"agent{i}")
                 d_O = ctrls[i].get("d_O_hat")
                 if d_O is not None and d_O.shape[1] > 0:
                     true = tp.get("dbar_O")
@@ -178,7 +190,7 @@ def _adaptation_figure(
                         if true is not None
                         else rf"$\|\hat d_O\|$ (agent {i})"
                     )
-                    _lines(ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--")
+                    _lines(ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--", gid=f"agent{i}")
         what = {
             "theta": r"$\vartheta_i$, $\vartheta_O$",
             "theta_i": r"$\vartheta_i$",
@@ -198,17 +210,20 @@ def _adaptation_figure(
             else ("estimate norms (true values not given)" if modes == {"estimate"} else "error / estimate norms")
         )
         ax.set_title(f"({'abc'[panels.index(p)]}) {kind}: {what}", fontsize=9)
-        ax.set_xlabel("time t [s]")
+        ax.set_xlabel(TIME_LABEL)
         ax.set_ylabel(r"norm [SI, mixed units]" if p != "d" else "norm [N | N m per regressor unit]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     if not truth:
         log.debug("adaptation figure without true parameters: plotting the estimates' norms")
-    return fig
+    return mark_figure(fig, result.events)
 
 
 def make_adaptive_figures(
-    result: SimulationResult, true_params: Mapping[str, Any] | None = None, agent: int = 0, torque: str = "tau_cmd"
+    result: SimulationResult,
+    true_params: Mapping[str, Any] | None = None,
+    agent: int | None = None,
+    torque: str = "tau_cmd",
 ) -> dict[str, Figure]:
     """Figures of the adaptive controller (paper Figs. adapt_sim_errors, adapt_sim_theta_dis_errors,
     adapt_sim_tau): ``{"errors", "adaptation", "torques"}``.
@@ -221,10 +236,13 @@ def make_adaptive_figures(
          "theta_O": theta_O,                       # the object's 10 parameters
          "dbar_i":  [dbar_0, ...] or a scalar,     # per agent, the disturbance amplitudes (k or scalar)
          "dbar_O":  dbar_O or a scalar}
+
+    ``agent``: draw the errors of that agent only; ``None`` (default): of
+    every agent, one line style per agent.
     """
     return {
         "errors": _adaptive_error_figure(
-            result, agent, False, f"Adaptive quaternion control: pose and velocity errors (agent {agent})"
+            result, agent, False, f"Adaptive quaternion control: pose and velocity errors ({_who(agent)})"
         ),
         "adaptation": _adaptation_figure(result, true_params, "Adaptive quaternion control: adaptation", False),
         "torques": _torque_figure(result, "Adaptive quaternion control: joint torques", torque),
@@ -236,7 +254,7 @@ def adaptive_figures(
     outdir: str | os.PathLike,
     prefix: str,
     true_params: Mapping[str, Any] | None = None,
-    agent: int = 0,
+    agent: int | None = None,
     torque: str = "tau_cmd",
 ) -> list[Path]:
     """Write :func:`make_adaptive_figures` as ``<prefix>_{errors,adaptation,torques}.{png,pdf}``."""

@@ -1,8 +1,8 @@
-"""What the figures read from a result: task-coordinate names and units, and controller internals.
+"""What the figures read from a result: task-coordinate names and units, controller internals, joints.
 
-Error figures show one agent's internals (agent 0 by default, ``agent=``):
-every agent computes its own copy of the object's errors, equal up to
-round-off when the sensing is exact.
+Error figures show every agent's internals by default (one line style per
+agent; ``agent=i`` for one): every agent computes its own copy of the
+object's errors, equal up to round-off when the sensing is exact.
 """
 
 from __future__ import annotations
@@ -106,3 +106,44 @@ def _has(result: SimulationResult, keys: Sequence[str]) -> int | None:
         if all(k in a.controller for k in keys):
             return i
     return None
+
+
+def _who(agent: int | None) -> str:
+    return "all agents" if agent is None else f"agent {agent}"
+
+
+def _agents_with(result: SimulationResult, agent: int | None, keys) -> list[int]:
+    """``[agent]``, or every agent whose controller logged ``keys`` (``agent=None``); refuses none."""
+    if agent is not None:
+        _ctrl(result, agent, keys)  # refuses a missing agent or internals
+        return [agent]
+    idx = [i for i, a in enumerate(result.agents) if all(k in a.controller for k in keys)]
+    if not idx:
+        _ctrl(result, 0, keys)  # the same message as for one agent
+    return idx
+
+
+_NO_LIMIT = 1e30  # Pinocchio writes +-max float for a joint without position limits
+
+
+def _joint_info(result: SimulationResult, agent: int) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """``(names, lower, upper)`` of an agent's joints: URDF names (``joint j`` when the result has
+    none) and position limits (rad or m; NaN where the joint has none or the result does not say)."""
+    a = result.agents[agent]
+    n = np.asarray(a.q).shape[1]
+    raw = a.attrs.get("joint_names")
+    names = [s.strip() for s in raw.split(",")] if isinstance(raw, str) and raw else []
+    if len(names) != n:
+        names = [f"joint {j + 1}" for j in range(n)]
+
+    def limit(key: str) -> np.ndarray:
+        v = a.attrs.get(key)
+        v = np.full(n, np.nan) if v is None else np.asarray(v, dtype=float).ravel()
+        if v.shape != (n,):
+            return np.full(n, np.nan)
+        return np.where(np.isfinite(v) & (np.abs(v) < _NO_LIMIT), v, np.nan)
+
+    lo, hi = limit("position_lower"), limit("position_upper")
+    bad = ~(hi > lo)
+    lo[bad], hi[bad] = np.nan, np.nan
+    return names, lo, hi

@@ -17,8 +17,8 @@ from matplotlib.figure import Figure
 from ..io.results import SimulationResult
 from . import style
 from .adaptive import _adaptation_figure, _adaptive_error_figure
-from .data import _PPC_KEYS, _ctrl, _result_coordinates
-from .ppc import _funnel_panel
+from .data import _PPC_KEYS, _agents_with, _ctrl, _result_coordinates, _who
+from .ppc import _figure_legend, _funnel_panel
 from .style import _figure
 from .torques import _torque_figure
 
@@ -28,7 +28,7 @@ __all__ = ["experiment_figures", "make_experiment_figures"]
 def make_experiment_figures(
     result: SimulationResult,
     controller: str,
-    agent: int = 0,
+    agent: int | None = None,
     true_params: Mapping[str, Any] | None = None,
     torque: str = "tau_cmd",
 ) -> dict[str, Figure]:
@@ -41,12 +41,13 @@ def make_experiment_figures(
     ``controller="ppc"``: ``{"errors", "torques"}`` (Figs. ppc_exp_theta_errors,
     ppc_exp_theta_inputs: top pose errors, bottom velocity errors, in their
     funnels). Torque limits are each agent's ``torque_limit`` (3 / 1.25 /
-    1.25 N m for the WidowX joints).
+    1.25 N m for the WidowX joints). ``agent``: errors of that agent only;
+    ``None`` (default): of every agent, one line style each.
     """
     if controller == "adaptive":
         return {
             "errors": _adaptive_error_figure(
-                result, agent, True, f"Experiment, adaptive control: pose and velocity errors (agent {agent})"
+                result, agent, True, f"Experiment, adaptive control: pose and velocity errors ({_who(agent)})"
             ),
             "adaptation": _adaptation_figure(
                 result, true_params, "Experiment, adaptive control: adaptation signals", True
@@ -54,7 +55,9 @@ def make_experiment_figures(
             "torques": _torque_figure(result, "Experiment, adaptive control: joint torques", torque),
         }
     if controller == "ppc":
-        c = _ctrl(result, agent, _PPC_KEYS)
+        agents = _agents_with(result, agent, _PPC_KEYS)
+        cs = {i: _ctrl(result, i, _PPC_KEYS) for i in agents}
+        c = cs[agents[0]]
         k = c["e_s"].shape[1]
         pnames, punits, vnames, vunits = _result_coordinates(result, k)
         t = np.asarray(result.time, dtype=float)
@@ -62,24 +65,26 @@ def make_experiment_figures(
             2,
             k,
             (4.3 * k, 7.4),
-            f"Experiment, PPC: pose (top) and velocity (bottom) errors in their funnels (agent {agent})",
+            f"Experiment, PPC: pose (top) and velocity (bottom) errors in their funnels ({_who(agent)})",
         )
-        for j in range(k):
-            _funnel_panel(
-                axs[0, j], t, c["e_s"][:, j], c["rho_s"][:, j], f"e_{{s,{pnames[j]}}}", punits[j], None, False
-            )
-            _funnel_panel(
-                axs[1, j], t, c["e_v"][:, j], c["rho_v"][:, j], f"e_{{v,{vnames[j]}}}", vunits[j], None, False
-            )
-        h, lab = axs[0, 0].get_legend_handles_labels()
-        fig.legend(
-            h,
-            [("error" if "$e_" in x else x) for x in lab],
-            loc="outside lower center",
-            ncols=len(h),
-            fontsize=8,
-            frameon=False,
-        )
+        for row, (e_key, r_key, names, units) in enumerate(
+            (("e_s", "rho_s", pnames, punits), ("e_v", "rho_v", vnames, vunits))
+        ):
+            for j in range(k):
+                _funnel_panel(
+                    axs[row, j],
+                    t,
+                    c[e_key][:, j],
+                    c[r_key][:, j],
+                    f"e_{{{e_key[-1]},{names[j]}}}",
+                    units[j],
+                    None,
+                    False,
+                    others=[(i, cs[i][e_key][:, j], cs[i][r_key][:, j]) for i in agents[1:]],
+                    events=result.events,
+                    agent=agents[0],
+                )
+        _figure_legend(fig, axs.flat, len(agents) > 1)
         return {"errors": fig, "torques": _torque_figure(result, "Experiment, PPC: joint torques", torque)}
     raise ValueError(f"controller must be 'adaptive' or 'ppc', got {controller!r}")
 
@@ -89,7 +94,7 @@ def experiment_figures(
     outdir: str | os.PathLike,
     prefix: str,
     controller: str,
-    agent: int = 0,
+    agent: int | None = None,
     true_params: Mapping[str, Any] | None = None,
     torque: str = "tau_cmd",
 ) -> list[Path]:

@@ -12,7 +12,7 @@ from ..io.results import SimulationResult
 from .adaptive import _adaptation_figure, adaptive_figures
 from .data import _ADAPTIVE_KEYS, _PPC_KEYS, _has
 from .experiment import experiment_figures
-from .generic import generic_figures
+from .generic import generic_figures, state_figures
 from .ppc import ppc_figures
 
 __all__ = ["FIGURE_FAMILIES", "scenario_figures"]
@@ -45,8 +45,10 @@ def scenario_figures(
     (``outputs.compare_with``) needs both results and is drawn by the caller
     with :func:`~coopmanip.viz.ppc.ppc_figures` (``earlier=``). When the
     result lacks the internals of the requested set (another controller), the
-    generic set is drawn. An unknown ``family`` raises ValueError (the
-    scenario schema already restricts it, so this is a programming error).
+    generic set is drawn. Every set but ``"none"`` includes the state figures
+    (:func:`~coopmanip.viz.generic.make_state_figures`: ``pose``,
+    ``internal_wrench``, ``joints``). An unknown ``family`` raises ValueError
+    (the scenario schema already restricts it, so this is a programming error).
     """
     if family not in FIGURE_FAMILIES:
         raise ValueError(f"figure family {family!r}: expected one of {', '.join(FIGURE_FAMILIES)}")
@@ -75,11 +77,13 @@ def scenario_figures(
         except ValueError as e:  # truth of another shape than the estimates: plot the estimates' norms
             log.warning("%s: true parameters not usable (%s); plotting the estimates' norms", name, e)
             true_params = None
+    if want == "generic":
+        return generic_figures(result, outdir, name)
     if want == "adaptive":
-        return adaptive_figures(result, outdir, name, true_params=true_params or None)
-    if want == "ppc":
-        return ppc_figures(result, outdir, name)
-    if want == "experiment":
+        files = adaptive_figures(result, outdir, name, true_params=true_params or None)
+    elif want == "ppc":
+        files = ppc_figures(result, outdir, name)
+    else:
         assert controller is not None  # needs["experiment"] is None without a controller: drawn as generic
-        return experiment_figures(result, outdir, name, controller, true_params=true_params or None)
-    return generic_figures(result, outdir, name)
+        files = experiment_figures(result, outdir, name, controller, true_params=true_params or None)
+    return files + state_figures(result, outdir, name)

@@ -1,4 +1,4 @@
-"""Shared figure helpers: Agg figures, min/max thinning, insets, legends, event lines, and saving.
+"""Shared figure helpers: Agg figures, min/max thinning, insets, legends, agent line styles, and saving.
 
 Every public ``*_figures`` function of :mod:`coopmanip.viz` writes each
 figure as PNG and PDF to ``outdir`` as ``<prefix>_<name>.png`` / ``.pdf``
@@ -12,7 +12,10 @@ by the Agg canvas, so nothing in :mod:`coopmanip.viz` touches pyplot's global
 state or the process's backend. The package logs (``logging``), never prints.
 
 Long runs are thinned for drawing by keeping each bucket's minimum and
-maximum, so peaks (torque spikes) survive.
+maximum, so peaks (torque spikes) survive. Tick labels never use an additive
+offset (``1e-6+9.9999e-1``): values are written out. Zoom insets go in a
+corner of their axes that no drawn data point falls in; when no corner is
+free, the axes' y range is widened so that the data leave the top free.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib as mpl
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -38,14 +42,30 @@ _DPI = 110
 _FUNNEL_COLOR = "tab:red"
 _EARLIER_COLOR = "tab:green"
 _MAIN_COLOR = "tab:blue"
+_AGENT_STYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 3)))
+_RC: dict = {"axes.formatter.useoffset": False}
+_MARKER_GIDS = ("stop", "failure", "event", "torque_limit", "joint_limit")  # not data: insets may cover them
 
 
 def _figure(nrows: int, ncols: int, size: tuple[float, float], title: str):
     fig = Figure(figsize=size, layout="constrained")
     FigureCanvasAgg(fig)
-    axs = fig.subplots(nrows, ncols, squeeze=False)
+    with mpl.rc_context(_RC):  # the axes' tick formatters are made now: no additive offsets
+        axs = fig.subplots(nrows, ncols, squeeze=False)
     fig.suptitle(title, fontsize=11)
     return fig, axs
+
+
+def _agent_style(i: int) -> str | tuple:
+    """Line style of agent ``i`` when several agents share one axes (agent 0 solid)."""
+    return _AGENT_STYLES[i % len(_AGENT_STYLES)]
+
+
+def _agent_legend_handles(agents: Sequence[int]) -> list:
+    """Grey proxy lines naming each agent's line style, for legends."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], color="0.3", ls=_agent_style(i), lw=1.2, label=f"agent {i}") for i in agents]
 
 
 def _thin(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
@@ -96,14 +116,13 @@ def _padded(lo: float, hi: float, frac: float = 0.08) -> tuple[float, float]:
     return lo - frac * span, hi + frac * span
 
 
-def _inset_late(
-    ax, t: np.ndarray, series: Sequence[tuple[np.ndarray, dict]], frac: float = 0.25, n_avoid: int | None = None
-):
+def _inset_late(ax, t: np.ndarray, series: Sequence[tuple[np.ndarray, dict]], frac: float = 0.25):
     """A zoomed inset (gid ``"zoom_inset"``) of the last ``frac`` of the time span.
 
     ``series``: (values (T,) , plot kwargs) pairs, drawn again in the inset.
-    The inset goes in the upper or lower right corner, whichever the late
-    values of the first ``n_avoid`` series (all by default) leave free.
+    The inset goes in a corner no data point of ``ax`` falls in
+    (:func:`_free_corner`, which may widen the y range); draw the event
+    markers on ``ax`` first, so that the frozen limits include them.
     Returns the inset axes, or None when there is nothing to zoom.
     """
     if len(t) < 4 or not np.isfinite(t[-1] - t[0]) or t[-1] <= t[0]:
@@ -115,14 +134,7 @@ def _inset_late(
     rng = _finite_range(*[np.asarray(y)[m] for y, _ in series])
     if rng is None:
         return None
-    # Where do the late data sit in the main axes? Put the inset on the other side.
-    ax.relim()
-    ax.autoscale_view()
-    y0, y1 = ax.get_ylim()
-    late = np.concatenate([np.asarray(y, dtype=float)[m] for y, _ in series[:n_avoid]])
-    late = late[np.isfinite(late)]
-    upper = bool(np.median((late - y0) / (y1 - y0)) < 0.5) if (y1 > y0 and late.size) else True
-    box = [0.52, 0.55, 0.45, 0.4] if upper else [0.52, 0.06, 0.45, 0.4]
+    box = _free_corner(ax)
     ins = ax.inset_axes(box)
     ins.set_gid("zoom_inset")
     for y, kw in series:
@@ -131,7 +143,7 @@ def _inset_late(
     ins.set_xlim(t[m][0], t[-1])
     ins.set_ylim(*_padded(*rng))
     ins.tick_params(labelsize=7)
-    ins.ticklabel_format(axis="y", useOffset=False)
+    ins.ticklabel_format(useOffset=False)
     ins.grid(True, alpha=0.3)
     ins.set_title(f"zoom: t >= {t[m][0]:.3g} s", fontsize=7, pad=2)
     (a0, a1), (b0, b1) = ins.get_xlim(), ins.get_ylim()
@@ -139,18 +151,56 @@ def _inset_late(
     return ins
 
 
+_CORNERS = ((0.52, 0.55), (0.52, 0.06), (0.06, 0.55), (0.06, 0.06))  # lower-left of each box, axes fraction
+_BOX = (0.42, 0.36)  # width, height
+
+
+def _data_points(ax) -> np.ndarray:
+    """(n, 2) axes-fraction coordinates of every data vertex drawn in ``ax`` (lines and filled areas;
+    not the event, limit or zoom-indicator lines)."""
+    pts = [
+        np.column_stack((ln.get_xdata(), ln.get_ydata())) for ln in ax.get_lines() if ln.get_gid() not in _MARKER_GIDS
+    ]
+    for col in ax.collections:
+        pts += [p.vertices for p in col.get_paths()]
+    P = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 2) for p in pts]) if pts else np.zeros((0, 2))
+    P = P[np.isfinite(P).all(axis=1)]
+    return ax.transAxes.inverted().transform(ax.transData.transform(P)) if len(P) else P
+
+
+def _free_corner(ax) -> list[float]:
+    """The inset box ``[x0, y0, w, h]`` (axes fraction) of the first corner holding no data point.
+
+    The axes' limits are frozen first (autoscaled to the data drawn so far).
+    With every corner taken, the y range is widened so that all data lie in
+    the lower half, and the upper right corner is used.
+    """
+    ax.relim()
+    ax.autoscale_view()
+    ax.set_xlim(*ax.get_xlim())
+    ax.set_ylim(*ax.get_ylim())
+    w, h = _BOX
+    pad_x, pad_lo, pad_hi = 0.04, 0.1, 0.1  # room for the inset's tick labels (left, below) and title (above)
+    P = _data_points(ax)
+    for x0, y0 in _CORNERS:
+        inside = (
+            (P[:, 0] >= x0 - pad_x)
+            & (P[:, 0] <= x0 + w + 0.01)
+            & (P[:, 1] >= y0 - pad_lo)
+            & (P[:, 1] <= y0 + h + pad_hi)
+        )
+        if not inside.any():
+            return [x0, y0, w, h]
+    y_lo, y_hi = ax.get_ylim()
+    frac = P[:, 1] if len(P) else np.array([0.0, 1.0])
+    d_lo, d_hi = y_lo + frac.min() * (y_hi - y_lo), y_lo + frac.max() * (y_hi - y_lo)
+    span = max(d_hi - d_lo, 1e-12 * max(abs(d_hi), 1.0)) / 0.38  # data in [0.04, 0.42] of the new range
+    ax.set_ylim(d_lo - 0.04 * span, d_lo + 0.96 * span)
+    return [0.55, 0.55, w, h]
+
+
 def _legend_right(ax, **kw):
     return ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False, **kw)
-
-
-def _event_lines(ax, result: SimulationResult) -> None:
-    seen = set()
-    for e in result.events:
-        if np.isfinite(e.time):
-            ax.axvline(
-                e.time, color="0.4", lw=0.8, ls=":", gid="event", label=None if e.kind in seen else f"event: {e.kind}"
-            )
-            seen.add(e.kind)
 
 
 def _status_note(result: SimulationResult) -> str:

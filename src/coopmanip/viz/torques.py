@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
+from .markers import TIME_LABEL, mark_figure
 from .style import _figure, _finite_range, _legend_right, _lines
 
 __all__: list[str] = []
@@ -35,7 +36,15 @@ def _limits(result: SimulationResult, i: int, n: int) -> np.ndarray | None:
 
 
 def _torque_panel(
-    ax, t, tau, limit: np.ndarray | None, title: str, label: str, include_limits: bool, step: bool = False
+    ax,
+    t,
+    tau,
+    limit: np.ndarray | None,
+    title: str,
+    label: str,
+    include_limits: bool,
+    step: bool = False,
+    gid: str | None = None,
 ) -> None:
     """Joint torques of one agent, with limit lines at ``+-limit`` grouped by value.
 
@@ -44,7 +53,7 @@ def _torque_panel(
     """
     n = tau.shape[1]
     kw = {"drawstyle": "steps-post", "marker": "."} if step else {}
-    _lines(ax, t, tau, [f"joint {j + 1}" for j in range(n)], lw=1.0, **kw)
+    _lines(ax, t, tau, [f"joint {j + 1}" for j in range(n)], lw=1.0, gid=gid, **kw)
     rng = _finite_range(np.abs(tau))
     peak = rng[1] if rng else 0.0
     notes = [f"max $|{label}|$ = {peak:.3g} N m"]
@@ -70,7 +79,7 @@ def _torque_panel(
         if top > 0:
             ax.set_ylim(-top, top)
     ax.set_title(f"{title}\n{'; '.join(notes)}", fontsize=9)
-    ax.set_xlabel("time t [s]")
+    ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel(f"${label}$ [N m]")
     ax.grid(True, alpha=0.3)
     _legend_right(ax)
@@ -104,9 +113,12 @@ def _torque_figure(
             ax.set_visible(False)
             continue
         kind, sym = ("commanded", rf"\tau_{{cmd,{i}}}") if torque == "tau_cmd" else ("applied", rf"\tau_{{{i}}}")
-        _torque_panel(ax, t[m], taus[i], lims[i], f"agent {i}: {kind} joint torques", sym, include, step=step)
+        _torque_panel(
+            ax, t[m], taus[i], lims[i], f"agent {i}: {kind} joint torques", sym, include, step=step, gid=f"agent{i}"
+        )
         if t_max is not None:
             t0 = float(t[m][0]) if m.any() else 0.0
             pad = 0.03 * (t_max - t0)
             ax.set_xlim(t0 - pad, t_max + pad)
-    return fig
+    events = result.events if t_max is None else [e for e in result.events if e.time <= t_max]
+    return mark_figure(fig, events)
