@@ -114,6 +114,8 @@ def cmd_show(args) -> int:
 def _print_check(rep) -> None:
     for line in rep.info:
         print(f"  ok    {line}")
+    if rep.sampled_data is not None:
+        print(f"  info  {rep.sampled_data.summary()}")
     for line in rep.warnings:
         print(f"  warn  {line}")
     for line in rep.problems:

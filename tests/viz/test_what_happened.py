@@ -47,7 +47,7 @@ def test_every_time_axes_marks_the_stop_and_the_failure(figures):
                 np.testing.assert_array_equal(ln.get_xdata(), [t, t])
                 assert ax.get_xlim()[0] <= t <= ax.get_xlim()[1], (name, gid)
             texts = [t.get_text() for t in ax.texts if t.get_gid() == "event_label"]
-            assert any("stop" in s and "controller stop" in s for s in texts), (name, texts)
+            assert any(s.startswith("stop: agent 0 (") for s in texts), (name, texts)
             assert any("agent 1 fails (release)" in s for s in texts), (name, texts)
 
 

@@ -14,7 +14,10 @@
   pitch condition) and their first torque command against the limits;
 * the torque needed to follow the desired trajectory exactly (nominal inverse
   dynamics of the chain, minimum-norm joint motion for redundant arms) against the
-  limits, and for PPC the Appendix A bound: warnings, not refusals.
+  limits, and for PPC the Appendix A bound: warnings, not refusals;
+* for PPC, the sampled-data margin ``T lambda_max(M~^-1 K)`` along the desired trajectory
+  (:mod:`coopmanip.app.sampled_data`): a warning when the control rate is below the
+  rate that keeps it under 2 for the whole run.
 
 Joints are numbered from 1, with their URDF names; arms (agents) from 0, as in
 the scenario's ``arms`` list.
@@ -48,6 +51,7 @@ from ..models.collision import Clearance, arm_geometry, object_body, scene_clear
 from ..models.grasp import distribution_blocks, grasp_jacobian, grasp_jacobian_dot
 from ..models.object import object_coriolis_matrix, object_gravity, object_mass_matrix
 from .build import RunSetup, build_run
+from .sampled_data import SampledDataEstimate, sampled_data_estimate
 from .scenario import Scenario
 from .specs import CheckSpec
 
@@ -78,12 +82,14 @@ MAX_COLLISIONS = 5
 
 @dataclass
 class CheckReport:
-    """Findings: ``problems`` (the run would fail: not feasible), ``warnings``, ``info``."""
+    """Findings: ``problems`` (the run would fail: not feasible), ``warnings``, ``info``;
+    ``sampled_data``: the PPC's sampled-data estimate (None for other controllers)."""
 
     ok: bool = True
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     info: list[str] = field(default_factory=list)
+    sampled_data: SampledDataEstimate | None = None
 
     def problem(self, msg: str) -> None:
         self.ok = False
@@ -403,6 +409,24 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
         )
 
 
+def _sampled_data(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
+    """The PPC's sampled-data estimate on the report; a warning when the control rate is too low."""
+    try:
+        est = sampled_data_estimate(rs, n_samples)
+    except (ValueError, np.linalg.LinAlgError) as e:  # IK along the trajectory, a singular chain inertia
+        rep.warnings.append(f"sampled-data margin not computed ({e})")
+        return
+    rep.sampled_data = est
+    if est is not None and est.below_minimum:
+        axis = est.exit_axis or est.max_axis
+        when = f"at t = {est.predicted_exit:.2f} s" if est.predicted_exit is not None else "within the run"
+        rep.warnings.append(
+            f"sampled-data PPC: the control rate {est.control_rate:g} Hz is below the {est.min_control_rate:.4g} Hz "
+            f"that keeps T lambda_max(M~^-1 K) < 2 for the whole run; the {axis} velocity loop is predicted to "
+            f"oscillate (period 2) and leave its funnel {when}"
+        )
+
+
 def check_run(rs: RunSetup, n_samples: int = 200) -> CheckReport:
     """Every check of a built run; problems make ``ok`` false (exit status 2 in the CLI).
 
@@ -416,6 +440,8 @@ def check_run(rs: RunSetup, n_samples: int = 200) -> CheckReport:
         _collisions(rs, rep, samples)
     if rep.ok:
         _controllers_start(rs, rep)
+    if rep.ok:
+        _sampled_data(rs, rep, n_samples)
     return rep
 
 

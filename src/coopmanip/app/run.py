@@ -120,6 +120,8 @@ def run(
         )
         res.save(staging.path / "results.h5")
         metrics = compute_metrics(res, scn.name, scn.controller.kind)
+        if rep.sampled_data is not None:
+            metrics["sampled_data"] = rep.sampled_data.to_dict()
         (staging.path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if figures and res.status != "interrupted":
             scenario_figures(

@@ -54,10 +54,12 @@ def marker_text(e: Event) -> str:
         m = re.search(r"\((limp|release)\)", e.message)
         what = f"agent {e.agent} fails" + (f" ({m.group(1)})" if m else "")
     elif marker_kind(e) == "stop":
-        what = f"stop:{who} {e.kind.replace('_', ' ')}" + (f" {e.quantity}" if e.quantity else "")
+        # Short enough to fit beside the line on a small panel.
+        cause = e.quantity or e.kind.replace("_", " ")
+        what = f"stop:{who} ({cause})"
     else:
         what = e.kind.replace("_", " ")
-    return f"{what}, t = {e.time:.3g} s"
+    return f"{what}, {e.time:.3g} s"
 
 
 def is_time_axes(ax) -> bool:
