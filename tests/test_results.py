@@ -56,7 +56,8 @@ def test_round_trip(result, tmp_path):
         for k in a.controller:
             assert np.array_equal(a.controller[k], b.controller[k])
         for k, v in a.attrs.items():
-            assert np.array_equal(np.asarray(v), np.asarray(b.attrs[k])), k
+            x = np.asarray(v)
+            assert np.array_equal(x, np.asarray(b.attrs[k]), equal_nan=x.dtype.kind == "f"), k
     assert back.events == result.events and back.status == result.status
     assert back.scenario == result.scenario
     assert back.attrs["wall_time_s"] == result.attrs["wall_time_s"]

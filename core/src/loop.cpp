@@ -65,6 +65,23 @@ namespace coopmanip
       f("u", d.u.data(), d.u.size());
     }
 
+    /// max |e| / rho of the law's funnels into (pose, velocity); NaN for laws without funnels.
+    void funnelRatios(const control::PPCControllerData & d, double & pose, double & velocity)
+    {
+      pose = (d.e_s.cwiseAbs().array() / d.rho_s.array()).maxCoeff();
+      velocity = (d.e_v.cwiseAbs().array() / d.rho_v.array()).maxCoeff();
+    }
+    template<typename D>
+    void funnelRatios(const D &, double & pose, double & velocity)
+    {
+      pose = velocity = std::numeric_limits<double>::quiet_NaN();
+    }
+    void keepMax(double & m, double r)
+    {
+      if (!std::isnan(r))
+        m = std::isnan(m) ? r : std::max(m, r);
+    }
+
     template<typename F>
     void outputs(const control::ComputedTorqueData & d, F && f)
     {
@@ -195,6 +212,10 @@ namespace coopmanip
               return;
             }
             a.tau_cmd = ld.tau;
+            double rs, rv;
+            funnelRatios(ld, rs, rv);
+            keepMax(a.funnel_ratio_max, rs);
+            keepMax(a.velocity_funnel_ratio_max, rv);
             double * o = a.internals.data();
             outputs(ld, [&](const char *, const double * x, Eigen::Index n) {
               std::copy(x, x + n, o);
@@ -221,6 +242,9 @@ namespace coopmanip
         }
         a.has_internals = true;
         const VectorXd & lim = s.torque_limits[static_cast<std::size_t>(i)];
+        ++a.calls;
+        a.tau_cmd_peak = a.tau_cmd_peak.cwiseMax(a.tau_cmd.cwiseAbs());
+        a.saturated += static_cast<long>((a.tau_cmd.cwiseAbs().array() > lim.array()).count());
         if (s.saturate)
           a.tau = a.tau_cmd.cwiseMax(-lim).cwiseMin(lim);  // np.clip
         else
@@ -445,6 +469,7 @@ namespace coopmanip
       a->prev_q = VectorXd::Zero(arm.nq());
       a->prev_dq = VectorXd::Zero(arm.nv());
       a->tau_cmd = VectorXd::Zero(arm.nv());
+      a->tau_cmd_peak = VectorXd::Zero(arm.nv());
       a->tau = VectorXd::Zero(arm.nv());
       a->internals = VectorXd::Zero(width);
       agents.push_back(std::move(a));

@@ -179,6 +179,14 @@ NB_MODULE(_loop, m)
         a["wrench"] = RowMatrixXd(L.wrench[i].topRows(n));
         a["internals"] = RowMatrixXd(L.internals[i].topRows(n));
         a["has_controller"] = bool(L.internals_logged[i]);
+        const LoopAgent & ag = *d.agents[i];
+        nb::dict st;
+        st["calls"] = ag.calls;
+        st["tau_cmd_peak"] = VectorXd(ag.tau_cmd_peak);
+        st["saturated"] = ag.saturated;
+        st["funnel_ratio_max"] = ag.funnel_ratio_max;
+        st["velocity_funnel_ratio_max"] = ag.velocity_funnel_ratio_max;
+        a["control_stats"] = st;
         agents.append(a);
       }
       out["agents"] = agents;
@@ -187,5 +195,7 @@ NB_MODULE(_loop, m)
     "data"_a,
     "The rows logged so far, as new numpy arrays: time, position, quat_wxyz, twist, internal_wrench, "
     "constraint_residual and per agent q, dq, tau_cmd, tau, wrench, internals (T, sum of the layout sizes; NaN "
-    "before the agent's first command) and has_controller (some logged row has its internals).");
+    "before the agent's first command), has_controller (some logged row has its internals) and "
+    "control_stats (over every control call: calls, tau_cmd_peak, saturated, funnel_ratio_max, "
+    "velocity_funnel_ratio_max).");
 }

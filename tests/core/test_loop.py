@@ -124,7 +124,12 @@ def same_result(got, want):
             close(g.controller[name], w.controller[name], f"agent {i} controller/{name}")
         assert g.attrs.keys() == w.attrs.keys()
         for k, v in w.attrs.items():
-            np.testing.assert_array_equal(g.attrs[k], v, err_msg=f"agent {i} attrs[{k}]")
+            if k in ("control_tau_cmd_peak", "control_funnel_ratio_max", "control_velocity_funnel_ratio_max"):
+                # Statistics of the commands: the commands' bound.
+                assert np.array_equal(np.isnan(g.attrs[k]), np.isnan(v)), (i, k)
+                close(np.nan_to_num(g.attrs[k]), np.nan_to_num(v), f"agent {i} attrs[{k}]")
+            else:
+                np.testing.assert_array_equal(g.attrs[k], v, err_msg=f"agent {i} attrs[{k}]")
     same_events(got.events, want.events)
     assert got.attrs["implementation"] == "compiled" and want.attrs["implementation"] == "python"
     skip = {"wall_time_s", "implementation", "chain_solver"}

@@ -143,3 +143,47 @@ def test_internals_are_logged(two_planar):
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.01))
     u = r.agents[0].controller["u"]
     assert u.shape == (10, 3) and np.all(np.isfinite(u))
+
+
+@pytest.mark.parametrize("implementation", ["python", "compiled"])
+def test_metrics_cover_every_control_call(implementation):
+    """Torque peaks, saturation and funnel ratios over every control call, not the logged samples:
+    a run logged every 7th step has the statistics of the same run logged at every step, and they
+    equal what that fully logged run commanded (exactly: the same commands, the same maxima)."""
+    import dataclasses
+
+    if implementation == "compiled":
+        pytest.importorskip("coopmanip_core")
+    from coopmanip.app.build import build_run
+    from coopmanip.app.metrics import compute_metrics
+    from coopmanip.app.scenario import load_scenario
+
+    def one(log_every):
+        rs = build_run(*load_scenario("paper-exp-ppc"))
+        # Limits low enough that some commands exceed them (0.1 N m against peaks of 0.10-0.19 N m).
+        lims = [np.full(a.nv, 0.1) for a in rs.plant.arms]
+        cfg = dataclasses.replace(
+            rs.config, duration=0.2, log_every=log_every, implementation=implementation, torque_limits=lims
+        )
+        return simulate(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.trajectory, rs.distribution)
+
+    full, sparse = one(1), one(7)
+    assert full.status == sparse.status
+    for a_full, a_sparse in zip(full.agents, sparse.agents):
+        calls = a_full.attrs["control_calls"]
+        assert calls == a_sparse.attrs["control_calls"] > 0
+        # Every control instant is logged at log_every = 1 (the stopping call is neither counted nor logged).
+        np.testing.assert_array_equal(a_full.attrs["control_tau_cmd_peak"], a_sparse.attrs["control_tau_cmd_peak"])
+        ctrl_rows = np.isfinite(a_full.controller["e_s"][:, 0])
+        np.testing.assert_array_equal(
+            a_full.attrs["control_tau_cmd_peak"], np.abs(a_full.tau_cmd[ctrl_rows]).max(axis=0)
+        )
+        assert a_full.attrs["control_funnel_ratio_max"] == np.max(
+            np.abs(a_full.controller["e_s"][ctrl_rows]) / a_full.controller["rho_s"][ctrl_rows]
+        )
+        assert a_sparse.attrs["control_saturated"] == a_full.attrs["control_saturated"] > 0
+    m_full = compute_metrics(full, "x", "ppc")
+    m_sparse = compute_metrics(sparse, "x", "ppc")
+    for key in ("torque_ratio_max", "torque_peak_Nm", "saturated_fraction", "velocity_funnel_ratio_max"):
+        assert m_sparse[key] == m_full[key], key
+    assert m_sparse["metrics_over"] == "every control call"

@@ -28,6 +28,8 @@
 // disturbances' frequencies and phases, the distribution matrix G_M^+ at R = I.
 #pragma once
 
+#include <limits>
+
 #include <memory>
 #include <string>
 #include <variant>
@@ -153,6 +155,12 @@ namespace coopmanip
     VectorXd tau_cmd, tau;       ///< commanded, applied (held)
     VectorXd internals;          ///< the law's outputs of its last step (output layout)
     bool has_internals = false;
+    // Over every control call (Python: coopmanip.sim.agents.ControlStats).
+    long calls = 0;
+    VectorXd tau_cmd_peak;       ///< max |tau_cmd| per joint (N m)
+    long saturated = 0;          ///< joint commands beyond the torque limit
+    double funnel_ratio_max = std::numeric_limits<double>::quiet_NaN();           ///< max |e_s| / rho_s
+    double velocity_funnel_ratio_max = std::numeric_limits<double>::quiet_NaN();  ///< max |e_v| / rho_v
   };
 
   /// The logs, preallocated for n_logged rows; `rows` filled so far.

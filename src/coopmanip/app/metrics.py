@@ -85,19 +85,35 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
     m["funnel_ratio_max"] = _funnel_ratio(r, "e_s", "rho_s")
     m["velocity_funnel_ratio_max"] = _funnel_ratio(r, "e_v", "rho_v")
     ratios, urdf_ratios, peaks, sat, n = [], [], [], 0, 0
+    every_call = all("control_calls" in a.attrs for a in r.agents)
     for a in r.agents:
         lim = np.asarray(a.attrs["torque_limit"], float)
         ulim = np.asarray(a.attrs["urdf_effort_limit"], float)
-        tc = np.abs(a.tau_cmd)
-        ratios.append(float(np.max(tc / lim)))
-        urdf_ratios.append(float(np.max(tc / ulim)))
-        peaks.append(float(np.max(tc)))
-        sat += int(np.sum(tc > lim * (1 + 1e-12)))
-        n += tc.size
+        if every_call:
+            # Over every control call (ControlStats), not only the logged samples.
+            tc = np.asarray(a.attrs["control_tau_cmd_peak"], float)
+            sat += int(a.attrs["control_saturated"])
+            n += int(a.attrs["control_calls"]) * tc.size
+        else:  # results written before the statistics existed
+            tc = np.abs(a.tau_cmd)
+            sat += int(np.sum(tc > lim * (1 + 1e-12)))
+            n += tc.size
+        ratios.append(float(np.max(tc / lim)) if tc.size else 0.0)
+        urdf_ratios.append(float(np.max(tc / ulim)) if tc.size else 0.0)
+        peaks.append(float(np.max(tc)) if tc.size else 0.0)
+    if every_call:
+        for key, attr in (
+            ("funnel_ratio_max", "control_funnel_ratio_max"),
+            ("velocity_funnel_ratio_max", "control_velocity_funnel_ratio_max"),
+        ):
+            vals = [float(a.attrs[attr]) for a in r.agents if np.isfinite(a.attrs[attr])]
+            if vals:
+                m[key] = max(vals)
     m["torque_ratio_max"] = max(ratios)
     m["torque_ratio_urdf_max"] = max(urdf_ratios)
     m["torque_peak_Nm"] = peaks
     m["saturated_fraction"] = sat / n if n else 0.0
+    m["metrics_over"] = "every control call" if every_call else "logged samples"
     m["internal_wrench_rms"] = float(np.sqrt(np.mean(np.sum(r.internal_wrench**2, axis=1))))
     m["constraint_residual_max"] = float(np.max(r.constraint_residual))
     return m

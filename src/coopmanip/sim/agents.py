@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -68,6 +68,7 @@ class AgentBank:
         self.tau_cmd = [np.zeros(a.nv) for a in self.plant.arms]
         self.tau_applied = [np.zeros(a.nv) for a in self.plant.arms]
         self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
+        self.stats = [ControlStats(a.nv) for a in self.plant.arms]
 
     def failures_due(self, t: float) -> list[AgentFailure]:
         """Failures whose time has come at ``t`` (s); their agents command zero torque from now on."""
@@ -105,8 +106,56 @@ class AgentBank:
                     Event(t, "singular_configuration", f"agent {i}: {e} at t = {t:.4f} s", i), "stopped"
                 ) from e
             self.internals[i] = dict(out.internals)
+            self.stats[i].record(tc, self.limits[i], self.internals[i])
             self.tau_cmd[i] = tc
             self.tau_applied[i] = np.clip(tc, -self.limits[i], self.limits[i]) if self.config.saturate else tc
+
+
+@dataclass
+class ControlStats:
+    """What one agent commanded over *every* control call, not only the logged ones.
+
+    ``calls``: control calls made; ``tau_cmd_peak`` (nv, N m): the largest
+    ``|tau_cmd|`` per joint; ``saturated``: joint commands beyond the torque
+    limit (over ``calls * nv``); ``funnel_ratio_max`` / ``velocity_funnel_ratio_max``:
+    the largest ``|e_s| / rho_s`` and ``|e_v| / rho_v`` a PPC law reported
+    (NaN for laws without funnels). The call that stops a run (a funnel left,
+    a non-finite command) is not counted: its value is the stop event's.
+    """
+
+    nv: int
+    calls: int = 0
+    tau_cmd_peak: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    saturated: int = 0
+    funnel_ratio_max: float = float("nan")
+    velocity_funnel_ratio_max: float = float("nan")
+
+    def __post_init__(self) -> None:
+        if self.tau_cmd_peak.size == 0:
+            self.tau_cmd_peak = np.zeros(self.nv)
+
+    def record(self, tau_cmd: np.ndarray, limit: np.ndarray, internals: dict) -> None:
+        a = np.abs(tau_cmd)
+        self.calls += 1
+        np.maximum(self.tau_cmd_peak, a, out=self.tau_cmd_peak)
+        self.saturated += int(np.count_nonzero(a > limit))
+        if "e_s" in internals and "rho_s" in internals:
+            r = float(np.max(np.abs(internals["e_s"]) / internals["rho_s"]))
+            self.funnel_ratio_max = r if np.isnan(self.funnel_ratio_max) else max(self.funnel_ratio_max, r)
+        if "e_v" in internals and "rho_v" in internals:
+            r = float(np.max(np.abs(internals["e_v"]) / internals["rho_v"]))
+            m = self.velocity_funnel_ratio_max
+            self.velocity_funnel_ratio_max = r if np.isnan(m) else max(m, r)
+
+    def attrs(self) -> dict:
+        """The result's per-agent attributes ``control_*``."""
+        return {
+            "control_calls": int(self.calls),
+            "control_tau_cmd_peak": np.array(self.tau_cmd_peak, dtype=float),
+            "control_saturated": int(self.saturated),
+            "control_funnel_ratio_max": float(self.funnel_ratio_max),
+            "control_velocity_funnel_ratio_max": float(self.velocity_funnel_ratio_max),
+        }
 
 
 def make_forcing(plant: PlantModel, bank: AgentBank, disturbances: Sequence[Disturbance]) -> Forcing:

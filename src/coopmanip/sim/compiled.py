@@ -40,7 +40,7 @@ from ..errors import InputError
 from ..io.results import AgentRecord, Event, SimulationResult
 from ..models.grasp import LoadDistribution, distribution_matrix
 from ..models.trajectory import sample_grid
-from .agents import torque_limits
+from .agents import ControlStats, torque_limits
 from .config import AgentFailure, SimulationConfig
 from .events import log_event
 from .recorder import agent_attrs, run_attrs
@@ -306,6 +306,24 @@ def _event(e) -> Event:
     return Event(e.time, e.kind, e.message, e.agent, e.value, e.quantity)
 
 
+def _stats(plant, L) -> list[ControlStats]:
+    """Each agent's statistics over every control call, as the Python loop's AgentBank keeps them."""
+    out = []
+    for arm, a in zip(plant.arms, L["agents"]):
+        c = a["control_stats"]
+        out.append(
+            ControlStats(
+                arm.nv,
+                int(c["calls"]),
+                np.asarray(c["tau_cmd_peak"], dtype=float),
+                int(c["saturated"]),
+                float(c["funnel_ratio_max"]),
+                float(c["velocity_funnel_ratio_max"]),
+            )
+        )
+    return out
+
+
 def _result(
     plant, loop, config: SimulationConfig, trajectory, scenario: str, wall: float, limits, status: str | None = None
 ) -> SimulationResult:
@@ -319,8 +337,10 @@ def _result(
         g = sample_grid(trajectory, t)
         pd, quatd, twistd = g.p, g.quat, g.v
     agents = [
-        AgentRecord(a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], agent_attrs(plant, i, lim))
-        for i, (a, lim) in enumerate(zip(L["agents"], limits))
+        AgentRecord(
+            a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], agent_attrs(plant, i, lim, stats)
+        )
+        for i, (a, lim, stats) in enumerate(zip(L["agents"], limits, _stats(plant, L)))
     ]
     attrs = run_attrs(plant, config, wall, "pinocchio", "compiled")
     return SimulationResult(

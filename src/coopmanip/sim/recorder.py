@@ -8,7 +8,7 @@ from ..conventions import quat_from_matrix, quat_wxyz_from_xyzw
 from ..io.results import AgentRecord, Event, SimulationResult
 from ..models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
 from ..models.trajectory import Trajectory
-from .agents import AgentBank
+from .agents import AgentBank, ControlStats
 from .config import SimulationConfig
 from .engines import Engine, EngineStep
 from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist
@@ -26,9 +26,10 @@ def joint_names(model) -> list[str]:
     return out
 
 
-def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
+def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray, stats: ControlStats | None = None) -> dict:
     """Agent ``i``'s attributes in a result: robot, frames, base and grasp poses, torque limits,
-    joint names and position limits (rad or m, from the URDF)."""
+    joint names and position limits (rad or m, from the URDF), and what it commanded over
+    every control call (``control_*``, :class:`~coopmanip.sim.agents.ControlStats`)."""
     arm, g = plant.arms[i], plant.grasps[i]
     return {
         "robot": arm.name,
@@ -42,7 +43,7 @@ def agent_attrs(plant: PlantModel, i: int, limit: np.ndarray) -> dict:
         "joint_names": ",".join(joint_names(arm.model)),
         "position_lower": arm.position_lower,
         "position_upper": arm.position_upper,
-    }
+    } | (stats.attrs() if stats is not None else {})
 
 
 def run_attrs(plant: PlantModel, config: SimulationConfig, wall_s: float, backend: str, implementation: str) -> dict:
@@ -138,8 +139,10 @@ class Recorder:
         engine: Engine,
         config: SimulationConfig,
         limits: list[np.ndarray],
+        stats: list[ControlStats] | None = None,
     ) -> SimulationResult:
-        """The result over the rows recorded so far (a stopped run keeps what it logged)."""
+        """The result over the rows recorded so far (a stopped run keeps what it logged), with
+        each agent's statistics over every control call (``stats``)."""
         n = self.n
         agents = [
             AgentRecord(
@@ -149,7 +152,7 @@ class Recorder:
                 a["tau"][:n],
                 a["wrench"][:n],
                 {k: v[:n] for k, v in self.internals[i].items()},
-                agent_attrs(self.plant, i, limits[i]),
+                agent_attrs(self.plant, i, limits[i], stats[i] if stats is not None else None),
             )
             for i, a in enumerate(self.agents)
         ]

@@ -110,4 +110,4 @@ def simulate(
     wall = _time.perf_counter() - wall0
     if progress is not None and status != "interrupted":
         progress(1.0)
-    return rec.finish(status, events.events, scenario, wall, engine, config, bank.limits)
+    return rec.finish(status, events.events, scenario, wall, engine, config, bank.limits, bank.stats)
