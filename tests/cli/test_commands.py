@@ -142,6 +142,17 @@ def test_reproduce_pipeline_short(tmp_path, capsys):
     html = out / "report.html"
     text = html.read_text()
     assert "data:image/png;base64," in text and "http://" not in text and "https://" not in text
+    # Every claim names its control model and links each figure that shows it (all but the check-only one).
+    import re
+
+    for c in claims:
+        assert c["control_model"]
+        for f in c["figures"]:
+            assert re.search(rf'<a href="#fig-\d+">{re.escape(f)}</a>', text), f
+    assert sum(bool(c["figures"]) for c in claims) >= len(claims) - 1
+    # The control-rate study: its table and figure in the report, its JSON next to it.
+    assert "<th>rate Hz</th><th>predicted exit s</th><th>simulated exit s</th>" in text
+    assert "rate_study_exit_vs_rate.png" in text and (out / "rate-study" / "rate_study.json").is_file()
     img = screenshot(html, tmp_path)
     assert img.shape[1] == 1280 and (img[..., :3] < 0.95).any(axis=2).mean() > 0.02
     assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]

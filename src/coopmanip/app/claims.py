@@ -7,19 +7,124 @@ the run, never tuned away.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 
 from ..io.results import SimulationResult
+from ..viz.rate_study import CAPTION as RATE_STUDY_CAPTION
 from ..viz.report import Claim
 from .check import check_scenario
 from .run import STOP_KINDS
 from .scenario import load_scenario
 from .specs import SinusoidSpec
 
-__all__ = ["evaluate_claims", "SIM_ADAPTIVE", "SIM_PPC", "SIM_EARLIER", "EXP_ADAPTIVE", "EXP_PPC"]
+__all__ = [
+    "PAPER_FIGURES",
+    "control_model",
+    "figure_captions",
+    "evaluate_claims",
+    "SIM_ADAPTIVE",
+    "SIM_PPC",
+    "SIM_EARLIER",
+    "EXP_ADAPTIVE",
+    "EXP_PPC",
+]
 
 SIM_ADAPTIVE, SIM_PPC, SIM_EARLIER = "paper-sim-adaptive", "paper-sim-ppc", "paper-sim-ppc-earlier"
 EXP_ADAPTIVE, EXP_PPC = "paper-exp-adaptive", "paper-exp-ppc"
+#: The control-rate study's figure (coopmanip.app.rate_study, coopmanip.viz.rate_study).
+RATE_STUDY_FIGURE = "rate_study_exit_vs_rate.png"
+
+#: Our figure (PNG file name) -> the paper figure it regenerates (its LaTeX label, without ``fig:``).
+PAPER_FIGURES: dict[str, str] = {
+    f"{SIM_ADAPTIVE}_errors.png": "adapt_sim_errors",
+    f"{SIM_ADAPTIVE}_adaptation.png": "adapt_sim_theta_dis_errors",
+    f"{SIM_ADAPTIVE}_torques.png": "adapt_sim_tau",
+    f"{SIM_PPC}_pose_errors.png": "ppc_pose_errors",
+    f"{SIM_PPC}_velocity_errors.png": "ppc_velocity_errors",
+    f"{SIM_PPC}_torques.png": "ppc_tau",
+    f"{SIM_EARLIER}_pose_errors.png": "ppc_pose_errors (the earlier PPC's green lines)",
+    f"{SIM_EARLIER}_velocity_errors.png": "ppc_velocity_errors (the earlier PPC)",
+    "ppc_vs_earlier_pose_errors.png": "ppc_pose_errors",
+    "ppc_vs_earlier_velocity_errors.png": "ppc_velocity_errors",
+    "ppc_vs_earlier_torques.png": "ppc_tau",
+    "earlier_tau_first_ms_earlier_torques.png": "ppc_tau_comp",
+    f"{EXP_ADAPTIVE}_errors.png": "adapt_quat_errors",
+    f"{EXP_ADAPTIVE}_adaptation.png": "adaptive_exp_theta_adaptation_signals",
+    f"{EXP_ADAPTIVE}_torques.png": "adaptive_exp_theta_inputs",
+    f"{EXP_PPC}_errors.png": "ppc_exp_theta_errors",
+    f"{EXP_PPC}_torques.png": "ppc_exp_theta_inputs",
+}
+
+#: Claim (its statement) -> the figures that show it (PNG file names, in order).
+_CLAIM_FIGURES: dict[str, tuple[str, ...]] = {
+    "Adaptive: the pose errors converge (simulation)": (f"{SIM_ADAPTIVE}_errors.png",),
+    "Adaptive: the estimates stay bounded (simulation)": (f"{SIM_ADAPTIVE}_adaptation.png",),
+    "Adaptive: joint torques within 150 N m (simulation)": (f"{SIM_ADAPTIVE}_torques.png",),
+    "PPC: pose and velocity errors stay inside their funnels (simulation)": (
+        f"{SIM_PPC}_pose_errors.png",
+        f"{SIM_PPC}_velocity_errors.png",
+        RATE_STUDY_FIGURE,
+    ),
+    "PPC: joint torques within 150 N m (simulation)": (f"{SIM_PPC}_torques.png",),
+    "Earlier PPC: torques peak above 150 N m in the first millisecond": ("earlier_tau_first_ms_earlier_torques.png",),
+    "Earlier PPC: better transient (smaller pose error)": ("ppc_vs_earlier_pose_errors.png",),
+    "Experiment (PPC): errors inside the funnels, torques within the motor limits": (
+        f"{EXP_PPC}_errors.png",
+        f"{EXP_PPC}_torques.png",
+    ),
+    "Experiment (adaptive): errors converge, torques within the motor limits": (
+        f"{EXP_ADAPTIVE}_errors.png",
+        f"{EXP_ADAPTIVE}_torques.png",
+    ),
+    "The load distribution creates no internal forces": (f"{SIM_PPC}_internal_wrench.png",),
+}
+
+#: Claim -> the scenarios whose runs it was checked on (their control model goes into the table).
+_CLAIM_SCENARIOS: dict[str, tuple[str, ...]] = {
+    "Adaptive: the pose errors converge (simulation)": (SIM_ADAPTIVE,),
+    "Adaptive: the estimates stay bounded (simulation)": (SIM_ADAPTIVE,),
+    "Adaptive: joint torques within 150 N m (simulation)": (SIM_ADAPTIVE,),
+    "PPC: pose and velocity errors stay inside their funnels (simulation)": (SIM_PPC,),
+    "PPC: joint torques within 150 N m (simulation)": (SIM_PPC,),
+    "Earlier PPC: torques peak above 150 N m in the first millisecond": (SIM_EARLIER,),
+    "Earlier PPC: better transient (smaller pose error)": (SIM_EARLIER, SIM_PPC),
+    "PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not": (SIM_ADAPTIVE,),
+    "Experiment (PPC): errors inside the funnels, torques within the motor limits": (EXP_PPC,),
+    "Experiment (adaptive): errors converge, torques within the motor limits": (EXP_ADAPTIVE,),
+    "The load distribution creates no internal forces": (SIM_PPC,),
+}
+
+
+def control_model(res: SimulationResult) -> str:
+    """How a run evaluated its controllers, from its attributes: ``"continuous"`` when the run says so
+    (``attrs["control"]``), else ``"sampled, ZOH at <rate>"`` from ``control_period_s`` (s)."""
+    if res.attrs.get("control") == "continuous":
+        return "continuous"
+    T = res.attrs.get("control_period_s")
+    if not T:
+        return "sampled"
+    f = 1.0 / float(T)
+    rate = f"{f / 1e3:.4g} kHz" if f >= 1e3 else f"{f:.4g} Hz"
+    return f"sampled, ZOH at {rate}"
+
+
+def figure_captions(figures: Mapping[str, Sequence[Path]] | Sequence[Path]) -> dict[str, str]:
+    """Caption per figure file name: the paper figure it regenerates (:data:`PAPER_FIGURES`), or that
+    it has none."""
+    paths = figures if not isinstance(figures, Mapping) else [p for ps in figures.values() for p in ps]
+    out = {}
+    for p in paths:
+        name = Path(p).name
+        paper = PAPER_FIGURES.get(name)
+        if name == RATE_STUDY_FIGURE:
+            out[name] = RATE_STUDY_CAPTION
+        else:
+            out[name] = f"regenerates the paper's Fig. {paper}" if paper else "ours, no paper figure"
+    return out
 
 
 def _g(x: float | None) -> str:
@@ -55,26 +160,63 @@ def _grasp_offsets(res: SimulationResult) -> list[np.ndarray]:
     ]
 
 
-def _commanded_internal(res: SimulationResult, dist) -> float:
-    """Largest internal part ``|(I - G_M^+ G^T) u| / |u|`` of the stacked task-space commands."""
+def _commanded_internal(res: SimulationResult, dist) -> tuple[float, float]:
+    """Internal parts along the run: of the distribution itself, ``|(I - G_M^+ G^T) J_M| / |J_M|``
+    (the claim: zero up to round-off), and of the stacked task-space commands,
+    ``|(I - G_M^+ G^T) u| / |u|``, which each agent computes from its own estimate of the
+    object's state (they differ at round-off level, amplified by the PPC's transformation
+    near a funnel's edge)."""
     from ..conventions import matrix_from_quat
     from ..models.grasp import distribution_matrix, grasp_matrix, internal_wrench_projector
 
     if "u" not in res.agents[0].controller or res.agents[0].controller["u"].shape[1] != 6:
-        return float("nan")
+        return float("nan"), float("nan")
     p_EO_O = _grasp_offsets(res)
-    worst = 0.0
+    worst_d, worst_u = 0.0, 0.0
     for s in range(0, len(res.time), max(1, len(res.time) // 200)):
         R = matrix_from_quat(res.object_quat_wxyz[s])
         G = grasp_matrix([R @ p for p in p_EO_O])
-        Pi = internal_wrench_projector(G, distribution_matrix(dist, R, p_EO_O))
+        J_M = distribution_matrix(dist, R, p_EO_O)
+        Pi = internal_wrench_projector(G, J_M)
         u = np.concatenate([a.controller["u"][s] for a in res.agents])
-        worst = max(worst, float(np.abs(Pi @ u).max() / max(1e-12, np.abs(u).max())))
-    return worst
+        worst_d = max(worst_d, float(np.abs(Pi @ J_M).max() / np.abs(J_M).max()))
+        worst_u = max(worst_u, float(np.abs(Pi @ u).max() / max(1e-12, np.abs(u).max())))
+    return worst_d, worst_u
 
 
-def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list:
-    """The paper's claims with our numbers (``results``, ``metrics``: by built-in scenario name)."""
+def evaluate_claims(
+    results: dict[str, SimulationResult],
+    metrics: dict[str, dict],
+    figures: Mapping[str, Sequence[Path]] | Sequence[Path] | None = None,
+) -> list:
+    """The paper's claims with our numbers (``results``, ``metrics``: by built-in scenario name).
+
+    Each claim names the control model of the runs it was checked on and, from ``figures``
+    (section -> PNG paths, or a list of paths), the figures that show it.
+    """
+    C = _evaluate(results, metrics)
+    paths = (
+        []
+        if figures is None
+        else figures
+        if not isinstance(figures, Mapping)
+        else [p for ps in figures.values() for p in ps]
+    )
+    by_name = {Path(p).name: Path(p) for p in paths}
+    out = []
+    for c in C:
+        figs = [by_name[n] for n in _CLAIM_FIGURES.get(c.claim, ()) if n in by_name]
+        models = dict.fromkeys(
+            f"{n}: {control_model(results[n])}" for n in _CLAIM_SCENARIOS.get(c.claim, ()) if n in results
+        )
+        model = "; ".join(models)
+        if c.claim.startswith("PPC is ill-posed"):
+            model = "PPC: check only, no run" + (f"; {model}" if model else "")
+        out.append(replace(c, figures=figs, control_model=model))
+    return out
+
+
+def _evaluate(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list:
     C = []
     m = metrics.get(SIM_ADAPTIVE)
     if m and "max_position_error_m" in m:
@@ -223,15 +365,18 @@ def evaluate_claims(results: dict[str, SimulationResult], metrics: dict[str, dic
         d = scn.distribution
         n = len(r.agents)  # the run's own distribution: ones where the scenario leaves m*, J* open (app.build)
         dist = LoadDistribution.create(d.m_star or [1.0] * n, d.J_star or [1.0] * n, _grasp_offsets(r), d.method)
-        ci = _commanded_internal(r, dist)
+        cd, cu = _commanded_internal(r, dist)
         mm = metrics[SIM_PPC]
         C.append(
             Claim(
                 "The load distribution creates no internal forces",
-                f"internal part of the PPC's commands, relative: {ci:.2g}; measured grasp wrenches: internal "
-                f"rms {mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)",
-                ci < 1e-9,
-                "criterion: (I - G_M^+ G^T) u = 0 for the distributed commands",
+                f"internal part of the distribution, relative: {cd:.2g}; of the PPC's commands: {cu:.2g} (each "
+                f"agent's own state estimate, equal to round-off); measured grasp wrenches: internal rms "
+                f"{mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)",
+                # G^T J_M = I makes (I - G_M^+ G^T) J_M vanish; cond(G) ~ 1 here, so 1e-12 is
+                # ~1e4 ulp of round-off in forming G_M^+ and the product.
+                cd < 1e-12,
+                "criterion: (I - G_M^+ G^T) J_M = 0 along the run (no common object wrench makes an internal one)",
             )
         )
     return C

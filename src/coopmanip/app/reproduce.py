@@ -1,6 +1,7 @@
-"""``coopmanip reproduce``: every built-in scenario, the paper's figures, and report.html
-with, per claim of the paper (:mod:`~coopmanip.app.claims`), our measured
-number and whether it holds."""
+"""``coopmanip reproduce``: every built-in scenario, the paper's figures, the control-rate
+study (:mod:`~coopmanip.app.rate_study`), and report.html with, per claim of the paper
+(:mod:`~coopmanip.app.claims`), our measured number, the control model it was checked
+under, whether it holds and the figures that show it."""
 
 from __future__ import annotations
 
@@ -9,16 +10,26 @@ import logging
 import os
 import signal
 import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..io.outputs import BadInput, commit_output, discard_output, prepare_output
 from ..io.results import SimulationResult
 from ..viz import earlier_torque_figure, ppc_figures
+from ..viz.rate_study import rate_study_figure
 from ..viz.report import write_report
-from .claims import SIM_EARLIER, SIM_PPC, evaluate_claims
+from .claims import SIM_EARLIER, SIM_PPC, evaluate_claims, figure_captions
+from .rate_study import (
+    DEFAULT_RATES,
+    RatePrediction,
+    RateRun,
+    RateStudy,
+    assemble_study,
+    predict_exits,
+    simulate_at_rate,
+)
 from .run import RunOutcome, run
 from .scenario import builtin_scenarios, load_scenario
 
@@ -47,11 +58,13 @@ def _stop_workers(ex: ProcessPoolExecutor) -> None:
 
 @dataclass(frozen=True)
 class ReproduceSummary:
-    """What ``reproduce`` produced: the report's path, the claims, one metrics row per scenario."""
+    """What ``reproduce`` produced: the report's path, the claims, one metrics row per scenario,
+    and the control-rate study (None when not run)."""
 
     report: Path
     claims: list
     metrics: dict
+    rate_study: RateStudy | None = None
 
 
 def reproduce(
@@ -60,8 +73,13 @@ def reproduce(
     duration_scale: float = 1.0,
     on_done: Callable[[RunOutcome, float], None] | None = None,
     overwrite: bool = False,
+    rates: Sequence[float] = DEFAULT_RATES,
 ) -> ReproduceSummary:
     """Run everything into ``out``. ``on_done(outcome, wall_s)`` is called as each scenario finishes.
+
+    ``rates``: the control-rate study's simulated rates (Hz; empty: no study); its runs
+    (``out/rate-study/<rate>hz``) and its prediction share the scenarios' process pool, and
+    ``duration_scale`` shortens them as it does the scenarios.
 
     ``out`` is staged and moved in whole (:mod:`coopmanip.io.outputs`); one
     that holds files is refused unless ``overwrite``, and then only the files
@@ -76,10 +94,27 @@ def reproduce(
     try:
         names = builtin_scenarios()
         metrics, walls = {}, {}
+        rate_runs: list[RateRun] = []
+        prediction: RatePrediction | None = None
         ex = ProcessPoolExecutor(max_workers=jobs)
         try:
-            futs = [ex.submit(_run_one, n, str(staging / n), duration_scale) for n in names]
+            # The slowest first (the highest rate runs the whole duration), so the pool ends together.
+            futs: dict[Future, str] = {
+                ex.submit(simulate_at_rate, f, str(staging / "rate-study" / f"{f:g}hz"), None, duration_scale): "rate"
+                for f in sorted(rates, reverse=True)
+            }
+            if rates:
+                # Samples along the trajectory as for the full run (0.2 s apart), at least 20.
+                n_samples = max(20, min(200, round(200 * duration_scale)))
+                futs[ex.submit(predict_exits, tuple(rates), None, duration_scale, n_samples)] = "prediction"
+            futs.update({ex.submit(_run_one, n, str(staging / n), duration_scale): "scenario" for n in names})
             for f in as_completed(futs):
+                if futs[f] == "rate":
+                    rate_runs.append(f.result())
+                    continue
+                if futs[f] == "prediction":
+                    prediction = f.result()
+                    continue
                 outcome, wall = f.result()
                 metrics[outcome.scenario], walls[outcome.scenario] = outcome.metrics, wall
                 if on_done is not None:
@@ -99,7 +134,21 @@ def reproduce(
             if SIM_EARLIER in results:
                 files += earlier_torque_figure(results[SIM_EARLIER], comp, "earlier_tau_first_ms", t_max=1e-3)
             figures["comparison: PPC and the earlier PPC"] = [Path(f) for f in files if str(f).endswith(".png")]
-        claims = evaluate_claims(results, metrics)
+        study = None
+        tables = {}
+        if prediction is not None:
+            study = assemble_study(rate_runs, prediction)
+            (staging / "rate-study").mkdir(parents=True, exist_ok=True)
+            (staging / "rate-study" / "rate_study.json").write_text(json.dumps(study.to_dict(), indent=2) + "\n")
+            files = rate_study_figure(study.to_dict(), staging / "figures")
+            figures["control-rate study: paper-sim-ppc sampled at several rates"] = [
+                Path(f) for f in files if str(f).endswith(".png")
+            ]
+            tables[
+                f"Control-rate study ({study.scenario}, {study.duration_s:.3g} s; predicted: T lambda_max(M~^-1 K) "
+                f"reaches 2; minimum rate {study.min_control_rate_hz / 1e3:.3g} kHz)"
+            ] = study.table()
+        claims = evaluate_claims(results, metrics, figures)
         rows = []
         for n in names:
             m = metrics[n]
@@ -129,7 +178,18 @@ def reproduce(
         )
         (staging / "claims.json").write_text(
             json.dumps(
-                [{"claim": c.claim, "measured": c.measured, "holds": c.holds, "note": c.note} for c in claims], indent=2
+                [
+                    {
+                        "claim": c.claim,
+                        "measured": c.measured,
+                        "control_model": c.control_model,
+                        "holds": c.holds,
+                        "note": c.note,
+                        "figures": [Path(p).name for p in c.figures],
+                    }
+                    for c in claims
+                ],
+                indent=2,
             )
             + "\n"
         )
@@ -140,9 +200,11 @@ def reproduce(
             rows,
             figures,
             notes,
+            captions=figure_captions(figures),
+            tables=tables,
         )
         commit_output(st)
     except BaseException:
         discard_output(st)
         raise
-    return ReproduceSummary(Path(out) / "report.html", claims, metrics)
+    return ReproduceSummary(Path(out) / "report.html", claims, metrics, study)

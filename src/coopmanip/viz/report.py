@@ -45,9 +45,11 @@ _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 class Claim:
     """One claim of the paper and what this run measured.
 
-    ``holds``: True (the measurement supports the claim), False (it does
-    not), None (not evaluated). ``figures``: PNG files that show it (embedded
-    in the report; linked from the claims table).
+    ``claim``: the paper's statement; ``measured``: our number. ``holds``:
+    True (the measurement supports the claim), False (it does not), None (not
+    evaluated). ``figures``: PNG files that show it (embedded in the report;
+    linked from the claims table). ``control_model``: how the controller was
+    run when it was checked (e.g. "sampled, ZOH at 1 kHz"; "" unknown).
     """
 
     claim: str
@@ -55,6 +57,7 @@ class Claim:
     holds: bool | None
     note: str = ""
     figures: list[Path] = field(default_factory=list)
+    control_model: str = ""
 
 
 def verdict(holds: bool | None) -> tuple[str, str]:
@@ -109,11 +112,14 @@ def render_report(
     scenario_table: Sequence[Mapping[str, str]] = (),
     figures: Mapping[str, Sequence[Path]] | None = None,
     notes: Sequence[str] = (),
+    captions: Mapping[str, str] | None = None,
+    tables: Mapping[str, Sequence[Mapping[str, str]]] | None = None,
 ) -> str:
     """The report's HTML text (see :func:`write_report`). Reads and embeds the figures."""
     from .. import __version__
 
     figures = dict(figures or {})
+    captions = dict(captions or {})
     # Each PNG is embedded once; claims link to it. Figures named only by claims get their own section.
     anchors: dict[Path, str] = {}
     sections: list[tuple[str, list[Path]]] = []
@@ -143,6 +149,7 @@ def render_report(
         links = ", ".join(f'<a href="#{anchors[Path(p).resolve()]}">{_e(Path(p).name)}</a>' for p in c.figures)
         rows.append(
             f'<tr id="claim-{n}"><td>{n}</td><td>{_e(c.claim)}</td><td>{_e(c.measured)}</td>'
+            f"<td>{_e(c.control_model)}</td>"
             f'<td class="verdict {cls}">{_e(text)}</td><td>{_e(c.note)}</td><td>{links}</td></tr>'
         )
 
@@ -177,8 +184,8 @@ def render_report(
         out += [
             "<table>",
             (
-                "<thead><tr><th>#</th><th>Claim</th><th>Measured</th><th>Verdict</th><th>Note</th>"
-                "<th>Figures</th></tr></thead>"
+                "<thead><tr><th>#</th><th>Paper statement</th><th>Our number</th><th>Control model</th>"
+                "<th>Verdict</th><th>Note</th><th>Figures</th></tr></thead>"
             ),
             "<tbody>",
             *rows,
@@ -187,15 +194,17 @@ def render_report(
         ]
     else:
         out.append("<p>No claims.</p>")
-    if scenario_table:
-        cols = list(dict.fromkeys(k for row in scenario_table for k in row))
+    for heading, table in (("Scenarios", scenario_table), *(tables or {}).items()):
+        if not table:
+            continue
+        cols = list(dict.fromkeys(k for row in table for k in row))
         out += [
-            "<h2>Scenarios</h2>",
+            f"<h2>{_e(heading)}</h2>",
             "<table>",
             "<thead><tr>" + "".join(f"<th>{_e(k)}</th>" for k in cols) + "</tr></thead>",
             "<tbody>",
         ]
-        for row in scenario_table:
+        for row in table:
             out.append("<tr>" + "".join(f"<td>{_e(row.get(k, ''))}</td>" for k in cols) + "</tr>")
         out += ["</tbody>", "</table>"]
     for sec, paths in sections:
@@ -206,9 +215,10 @@ def render_report(
             if key in done:
                 continue
             done.add(key)
+            cap = captions.get(p.name)
             out.append(
                 f'<figure id="{anchors[key]}"><img src="{embedded[key]}" alt="{_e(p.name)}">'
-                f"<figcaption>{_e(p.name)}</figcaption></figure>"
+                f"<figcaption>{_e(p.name)}{': ' + _e(cap) if cap else ''}</figcaption></figure>"
             )
     if notes:
         out += ["<h2>Notes</h2>", '<ul class="notes">', *(f"<li>{_e(n)}</li>" for n in notes), "</ul>"]
@@ -223,6 +233,8 @@ def write_report(
     scenario_table: Sequence[Mapping[str, str]] = (),
     figures: Mapping[str, Sequence[Path]] | None = None,
     notes: Sequence[str] = (),
+    captions: Mapping[str, str] | None = None,
+    tables: Mapping[str, Sequence[Mapping[str, str]]] | None = None,
 ) -> Path:
     """Write the standalone HTML report to ``path`` atomically and return ``path``.
 
@@ -231,9 +243,12 @@ def write_report(
     columns are the keys in order of first appearance. ``figures``: section
     title -> PNG paths, embedded as data URIs (a missing or non-PNG file
     raises before anything is written). ``notes``: free text, one item each.
+    ``captions``: figure file name -> caption (after the name; e.g. the paper
+    figure it regenerates). ``tables``: more tables after the scenarios',
+    heading -> rows, laid out as ``scenario_table``.
     """
     path = Path(path)
-    text = render_report(title, claims, scenario_table, figures, notes)
+    text = render_report(title, claims, scenario_table, figures, notes, captions, tables)
     with atomic_write(path) as tmp, open(tmp, "x", encoding="utf-8") as f:
         f.write(text)
         f.flush()

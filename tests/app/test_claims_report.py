@@ -1,0 +1,100 @@
+"""The claims table of report.html: per claim the paper statement, our number, the control model,
+the verdict and links to the figures that show it, with captions naming the paper's figures; and
+the control-rate study's table. The claims' evaluation is replaced by fixed claims (the real ones
+need full runs: ``tests/cli/test_commands.py`` runs ``reproduce`` end to end)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from types import SimpleNamespace
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from coopmanip.app import claims as claims_mod
+from coopmanip.app.claims import _CLAIM_FIGURES, PAPER_FIGURES, control_model, evaluate_claims, figure_captions
+from coopmanip.app.rate_study import RatePrediction, RateRun, assemble_study
+from coopmanip.viz.report import Claim, write_report
+
+STATEMENTS = [
+    "Adaptive: the pose errors converge (simulation)",
+    "PPC: pose and velocity errors stay inside their funnels (simulation)",
+    "Earlier PPC: better transient (smaller pose error)",
+    "PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not",
+]
+
+
+def _png(path: Path) -> Path:
+    fig = Figure(figsize=(2, 1))
+    FigureCanvasAgg(fig)
+    fig.savefig(path, format="png")
+    return path
+
+
+def _figures(tmp_path: Path) -> dict[str, list[Path]]:
+    names = {n for ns in _CLAIM_FIGURES.values() for n in ns} | set(PAPER_FIGURES)
+    return {"all": [_png(tmp_path / n) for n in sorted(names)]}
+
+
+def _result(period: float, **attrs) -> SimpleNamespace:
+    return SimpleNamespace(attrs={"control_period_s": period, **attrs})
+
+
+def test_control_model_from_the_runs_attributes():
+    assert control_model(_result(1e-3)) == "sampled, ZOH at 1 kHz"
+    assert control_model(_result(5e-4)) == "sampled, ZOH at 2 kHz"
+    assert control_model(_result(1 / 120)) == "sampled, ZOH at 120 Hz"
+    assert control_model(_result(1e-3, control="continuous")) == "continuous"
+
+
+def test_claims_table_has_every_column_and_a_link_per_figure(tmp_path, monkeypatch):
+    monkeypatch.setattr(claims_mod, "_evaluate", lambda r, m: [Claim(s, "0.5", True) for s in STATEMENTS])
+    results = {
+        "paper-sim-adaptive": _result(1e-3),
+        "paper-sim-ppc": _result(1e-3),
+        "paper-sim-ppc-earlier": _result(5e-4),
+    }
+    figures = _figures(tmp_path)
+    cs = evaluate_claims(results, {}, figures)  # type: ignore[arg-type]
+    by = {c.claim: c for c in cs}
+    assert by[STATEMENTS[0]].control_model == "paper-sim-adaptive: sampled, ZOH at 1 kHz"
+    assert by[STATEMENTS[2]].control_model == (
+        "paper-sim-ppc-earlier: sampled, ZOH at 2 kHz; paper-sim-ppc: sampled, ZOH at 1 kHz"
+    )
+    assert by[STATEMENTS[3]].control_model.startswith("PPC: check only")
+    assert [p.name for p in by[STATEMENTS[1]].figures] == list(_CLAIM_FIGURES[STATEMENTS[1]])
+    assert "rate_study_exit_vs_rate.png" in [p.name for p in by[STATEMENTS[1]].figures]
+    assert by[STATEMENTS[3]].figures == []  # a check, no figure
+
+    pred = RatePrediction(40.0, {1000.0: 3.75}, ((1000.0, 3.75),), 17553.0, "pitch")
+    study = assemble_study([RateRun(1000.0, "stopped", 3.92, "e_v[pitch]", 3.92, 40.0, 3.0)], pred)
+    html = write_report(
+        tmp_path / "report.html",
+        "t",
+        cs,
+        figures=figures,
+        captions=figure_captions(figures),
+        tables={"Control-rate study": study.table()},
+    ).read_text()
+    assert (
+        "<th>#</th><th>Paper statement</th><th>Our number</th><th>Control model</th>"
+        "<th>Verdict</th><th>Note</th><th>Figures</th>" in html
+    )
+    for n, c in enumerate(cs, 1):
+        row = re.search(rf'<tr id="claim-{n}">(.*?)</tr>', html, re.S).group(1)
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)
+        assert len(cells) == 7 and cells[3] == c.control_model
+        links = re.findall(r'<a href="#(fig-\d+)">([^<]+)</a>', cells[6])
+        assert [name for _, name in links] == [p.name for p in c.figures]
+        for anchor, _ in links:  # every link lands on an embedded figure
+            assert re.search(rf'<figure id="{anchor}"><img src="data:image/png;base64,', html)
+    # Captions name the paper figure each of ours regenerates.
+    assert "paper-sim-ppc_velocity_errors.png: regenerates the paper&#x27;s Fig. ppc_velocity_errors" in html
+    assert "earlier_tau_first_ms_earlier_torques.png: regenerates the paper&#x27;s Fig. ppc_tau_comp" in html
+    assert "rate_study_exit_vs_rate.png: Funnel exit of paper-sim-ppc against control rate" in html
+    assert "No paper figure" in html
+    # The study's table.
+    assert "<h2>Control-rate study</h2>" in html
+    assert "<th>rate Hz</th><th>predicted exit s</th><th>simulated exit s</th>" in html
+    assert "<td>1000</td><td>3.750</td><td>3.920</td>" in html
