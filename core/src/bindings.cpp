@@ -29,18 +29,6 @@ namespace
     return SE3(Matrix3d(H.topLeftCorner<3, 3>()), Vector3d(H.topRightCorner<3, 1>()));
   }
 
-  Scheme schemeFromString(const std::string & s)
-  {
-    if (s == "rk4")
-      return Scheme::RK4;
-    if (s == "rk3")
-      return Scheme::RK3;
-    if (s == "semi_implicit_euler")
-      return Scheme::SemiImplicitEuler;
-    throw std::invalid_argument(
-      "integration scheme '" + s + "' unknown; use one of rk4, rk3, semi_implicit_euler");
-  }
-
   ObjectNorm objectNormFromString(const std::string & s)
   {
     if (s == "pose")

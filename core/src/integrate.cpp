@@ -28,6 +28,18 @@ namespace coopmanip
     }
   } // namespace
 
+  Scheme schemeFromString(const std::string & name)
+  {
+    if (name == "rk4")
+      return Scheme::RK4;
+    if (name == "rk3")
+      return Scheme::RK3;
+    if (name == "semi_implicit_euler")
+      return Scheme::SemiImplicitEuler;
+    throw std::invalid_argument(
+      "integration scheme '" + name + "' unknown; use one of rk4, rk3, semi_implicit_euler");
+  }
+
   void step(
     const PlantModel & plant,
     PlantData & data,

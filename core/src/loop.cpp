@@ -244,7 +244,7 @@ namespace coopmanip
         const VectorXd & lim = s.torque_limits[static_cast<std::size_t>(i)];
         ++a.calls;
         a.tau_cmd_peak = a.tau_cmd_peak.cwiseMax(a.tau_cmd.cwiseAbs());
-        a.saturated += static_cast<long>((a.tau_cmd.cwiseAbs().array() > lim.array()).count());
+        a.saturated += static_cast<long>((a.tau_cmd.array().abs() > lim.array()).count());
         if (s.saturate)
           a.tau = a.tau_cmd.cwiseMax(-lim).cwiseMin(lim);  // np.clip
         else

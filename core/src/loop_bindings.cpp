@@ -26,17 +26,6 @@ using namespace coopmanip;
 
 namespace
 {
-  Scheme schemeFromString(const std::string & s)
-  {
-    if (s == "rk4")
-      return Scheme::RK4;
-    if (s == "rk3")
-      return Scheme::RK3;
-    if (s == "semi_implicit_euler")
-      return Scheme::SemiImplicitEuler;
-    throw std::invalid_argument("integration scheme '" + s + "' unknown; use one of rk4, rk3, semi_implicit_euler");
-  }
-
   FailureMode modeFromString(const std::string & s)
   {
     if (s == "limp")

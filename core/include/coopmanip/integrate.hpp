@@ -2,6 +2,8 @@
 // (mirror of coopmanip/sim/integrate.py: step).
 #pragma once
 
+#include <string>
+
 #include "coopmanip/disturbances.hpp"
 
 namespace coopmanip
@@ -12,6 +14,10 @@ namespace coopmanip
     RK3,              ///< Kutta's third-order method, the same tangent-space stages (3 evaluations)
     SemiImplicitEuler ///< v+ = v + h a(q, v), q+ = q (+) h v+
   };
+
+  /// The scheme named as in Python's SCHEMES ("rk4", "rk3", "semi_implicit_euler");
+  /// throws std::invalid_argument naming the choices otherwise.
+  Scheme schemeFromString(const std::string & name);
 
   /// Advance (q, v) from time t by h seconds under `forcing`: the result is in
   /// data.q_next, data.v_next, and data.acc holds the dynamics at the start of the step

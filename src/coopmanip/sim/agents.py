@@ -111,6 +111,14 @@ class AgentBank:
             self.tau_applied[i] = np.clip(tc, -self.limits[i], self.limits[i]) if self.config.saturate else tc
 
 
+def _keep_max(current: float, internals: dict, e: str, rho: str) -> float:
+    """``max(current, max |e| / rho)`` when the law reports that funnel (NaN: none yet)."""
+    if e not in internals or rho not in internals:
+        return current
+    r = float(np.max(np.abs(internals[e]) / internals[rho]))
+    return r if np.isnan(current) else max(current, r)
+
+
 @dataclass
 class ControlStats:
     """What one agent commanded over *every* control call, not only the logged ones.
@@ -139,13 +147,8 @@ class ControlStats:
         self.calls += 1
         np.maximum(self.tau_cmd_peak, a, out=self.tau_cmd_peak)
         self.saturated += int(np.count_nonzero(a > limit))
-        if "e_s" in internals and "rho_s" in internals:
-            r = float(np.max(np.abs(internals["e_s"]) / internals["rho_s"]))
-            self.funnel_ratio_max = r if np.isnan(self.funnel_ratio_max) else max(self.funnel_ratio_max, r)
-        if "e_v" in internals and "rho_v" in internals:
-            r = float(np.max(np.abs(internals["e_v"]) / internals["rho_v"]))
-            m = self.velocity_funnel_ratio_max
-            self.velocity_funnel_ratio_max = r if np.isnan(m) else max(m, r)
+        self.funnel_ratio_max = _keep_max(self.funnel_ratio_max, internals, "e_s", "rho_s")
+        self.velocity_funnel_ratio_max = _keep_max(self.velocity_funnel_ratio_max, internals, "e_v", "rho_v")
 
     def attrs(self) -> dict:
         """The result's per-agent attributes ``control_*``."""
