@@ -46,7 +46,8 @@ import logging
 import os
 import time
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -57,7 +58,18 @@ from pydantic import Field, model_validator
 from ..errors import InputError
 from .specs import _Spec
 
-__all__ = ["SweepSpec", "ParameterSpec", "SweepRun", "plan_runs", "run_one", "sweep", "load_sweep", "read_runs"]
+__all__ = [
+    "SweepSpec",
+    "ParameterSpec",
+    "SweepRun",
+    "dask_client",
+    "plan_runs",
+    "run_one",
+    "sweep",
+    "load_sweep",
+    "read_runs",
+    "write_row",
+]
 
 log = logging.getLogger(__name__)
 
@@ -195,7 +207,7 @@ def run_one(base_text: str, run: SweepRun, duration: float | None, keep: str | N
     return row
 
 
-def _write_row(folder: Path, row: dict) -> Path:
+def write_row(folder: Path, row: dict) -> Path:
     """``folder/run-NNNNN.parquet``, written to a temporary name and renamed (whole or absent)."""
     import pandas as pd
 
@@ -284,7 +296,7 @@ def sweep(
     ``progress(done, total)`` after each row. A run's own failure is its row; an
     interrupt (Ctrl-C) ends the sweep with every finished row kept.
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     out = Path(out)
     folder = out / RUNS
@@ -302,18 +314,28 @@ def sweep(
     written: list[dict] = []
     if not todo:
         return written
-    cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)
-    client = Client(scheduler or cluster)
-    try:
+    with dask_client(workers, scheduler) as client:
         futures = [client.submit(run_one, base_text, r, spec.duration, keep, pure=False) for r in todo]
         for fut in as_completed(futures):
             row = fut.result()
-            _write_row(folder, row)
+            write_row(folder, row)
             written.append(row)
             if progress is not None:
                 progress(len(have) + len(written), len(runs))
+    return written
+
+
+@contextmanager
+def dask_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask ``distributed.Client``: on the scheduler at ``scheduler``, or on a local cluster
+    of ``workers`` single-threaded processes (closed on exit)."""
+    from distributed import Client, LocalCluster
+
+    cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)
+    client = Client(scheduler or cluster)
+    try:
+        yield client
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-    return written
