@@ -298,6 +298,90 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def _range(text: str, option: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise InputError(f"{option} {text}: give LO:HI, e.g. 0.1:10") from None
+    return lo, hi
+
+
+def cmd_tune(args) -> int:
+    from .app.tune import settings_for, tune_scenario
+    from .app.tune_space import short
+
+    scn, text = _load(args.scenario)
+    settings = settings_for(
+        scn,
+        gains=args.gain or (),
+        factor_range=_range(args.factor_range, "--factor-range"),
+        trials=args.trials,
+        seed=args.seed,
+        duration=args.duration,
+        objective=args.objective,
+        max_torque_ratio=args.max_torque_ratio,
+        uncertainty=args.uncertainty,
+        verify=not args.no_verify,
+    )
+    if not args.verbose:  # Dask logs every cluster start and stop at INFO, Optuna every study
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        logging.getLogger("optuna").setLevel(logging.WARNING)
+    bar = Progress(f"tune {scn.name}", enabled=not args.verbose)
+    try:
+        done = tune_scenario(
+            scn,
+            text,
+            args.out,
+            settings,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            overwrite=args.overwrite,
+            progress=lambda k, n: bar(k / n),
+        )
+    finally:
+        bar.close()
+    r = done.result
+    s = r.settings
+    print(
+        f"{scn.name}: {s.trials} trials x {len(s.uncertainty)} sample(s) of {s.duration:g} s, "
+        f"{int(r.trials['feasible'].sum())} feasible; evidence in {done.evidence}"
+    )
+    rows = [("", "scenario's gains", "tuned" if r.best is not None else "no feasible candidate")]
+    best = r.trials[r.trials["trial"] == r.best].iloc[0] if r.best is not None else None
+    for g in s.gains:
+        for t, b in zip(g.targets, g.bases):
+            rows.append((t, short(b), short(json.loads(best[f"value:{t}"])) if best is not None else "-"))
+    for label, key, fmt in (
+        (f"worst {s.objective}", "objective", "{:.4g}"),
+        ("worst |tau_cmd| / limit", "torque_ratio", "{:.3g}"),
+        ("samples completed", "completed", "{:d}"),
+    ):
+        base = getattr(r.baseline, key)
+        tuned = getattr(r.best_score, key) if r.best_score is not None else None
+        rows.append((label, fmt.format(base), fmt.format(tuned) if tuned is not None else "-"))
+    w = [max(len(str(row[k])) for row in rows) for k in range(3)]
+    print("\n".join(f"  {a:<{w[0]}}  {b:<{w[1]}}  {c}" for a, b, c in rows))
+    if r.best is None:
+        print(
+            f"no candidate kept every command within {s.max_torque_ratio:g} of the limits and completed every "
+            f"sample; {args.out} not written (see {done.evidence}/trials.parquet)",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"tuned scenario -> {done.tuned}")
+    if r.verify is not None:
+        v = r.verify
+        verdict = "holds" if v.feasible else "FAILS"
+        print(
+            f"verified over {s.verify_duration:g} s: {verdict} ({v.completed}/{v.samples} completed, worst "
+            f"{s.objective} {v.objective:.4g}, worst torque ratio {v.torque_ratio:.3g})"
+        )
+        if not v.feasible:
+            return 1
+    return 0
+
+
 def cmd_compare(args) -> int:
     from .app.compare import compare_engines
 
@@ -485,6 +569,15 @@ VERBS = {
         "run a scenario over a grid or random set of parameters on Dask: DIR/runs.parquet, one row per run",
         ["coopmanip sweep examples/payload-sweep.toml --out out/sweep --workers 2"],
     ),
+    "tune": (
+        "search controller gains (Optuna) that keep torques within the limits with margin and minimize the steady"
+        " error, also over an uncertainty set: the tuned scenario and its evidence",
+        [
+            "coopmanip tune paper-exp-ppc --out tuned.toml --trials 40 --duration 5",
+            "coopmanip tune paper-sim-adaptive --out t.toml --uncertainty examples/payload-sweep.toml"
+            " --gain controller.K_v",
+        ],
+    ),
     "compare": (
         "run a scenario on both engines (Pinocchio, MuJoCo) and report their differences",
         ["coopmanip compare paper-sim-ppc-1khz --out out/cmp --duration 2"],
@@ -577,6 +670,34 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
     s.add_argument("--keep-results", action="store_true", help="also keep each run's results.h5 in DIR/results/")
+    s = verb("tune", cmd_tune)
+    s.epilog = (s.epilog or "") + (
+        "\n\nexit status:\n  0    tuned (and verified over the scenario's duration when the candidates ran shorter)\n"
+        "  1    no feasible candidate (FILE not written; the evidence is), or the tuned gains failed the verification\n"
+        "  2    bad input: one line naming the option and the fix"
+    )
+    s.add_argument("scenario", help="built-in name or TOML path")
+    s.add_argument("--out", required=True, metavar="FILE.toml", help="the tuned scenario; evidence in FILE-evidence/")
+    s.add_argument("--overwrite", action="store_true", help="replace an earlier tuning's FILE.toml and evidence")
+    s.add_argument(
+        "--gain",
+        action="append",
+        metavar="PATH[=LO:HI|=xLO:HI]",
+        help="a gain to search (repeatable): a factor on its value, or absolute bounds (default: the controller's"
+        " gains, docs/tuning.md)",
+    )
+    s.add_argument("--factor-range", default="0.1:10", metavar="LO:HI", help="factor range of a gain (default 0.1:10)")
+    s.add_argument("--trials", type=int, default=40, help="candidates, the scenario's own gains first (default 40)")
+    s.add_argument("--seed", type=int, default=0, help="the sampler's seed (default 0)")
+    s.add_argument("--duration", type=float, metavar="S", help="each candidate's run (s; default the scenario's)")
+    s.add_argument("--objective", default="steady_position_error_m", help="the metric to minimize, worst sample")
+    s.add_argument(
+        "--max-torque-ratio", type=float, default=0.9, metavar="R", help="allowed |tau_cmd| / limit (default 0.9)"
+    )
+    s.add_argument("--uncertainty", metavar="SWEEP.toml", help="a sweep file whose runs are the uncertainty samples")
+    s.add_argument("--no-verify", action="store_true", help="do not re-run the tuned gains over the full duration")
+    s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
     s = verb("compare", cmd_compare)
     s.add_argument("scenario", help="built-in name or TOML path (sampled control)")
     s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)

@@ -326,13 +326,24 @@ def sweep(
 
 
 @contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask ``distributed.Client``: on the scheduler at ``scheduler``, or on a local cluster
-    of ``workers`` single-threaded processes (closed on exit)."""
+def dask_client(workers: int = 2, scheduler: str | None = None, client: Any = None) -> Iterator[Any]:
+    """A Dask ``distributed.Client``: ``client`` itself when given (left open), else one on the
+    scheduler at ``scheduler``, or on a local cluster of ``workers`` single-threaded processes
+    (closed on exit)."""
     from distributed import Client, LocalCluster
 
-    cluster = None if scheduler else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)
+    if client is not None:
+        yield client
+        return
+
+    # Any free port for the dashboard: two sweeps at once must not fight over 8787.
+    cluster = (
+        None
+        if scheduler
+        else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+    )
     client = Client(scheduler or cluster)
+    log.info("Dask dashboard: %s", client.dashboard_link)
     try:
         yield client
     finally:

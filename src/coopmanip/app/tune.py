@@ -1,0 +1,538 @@
+"""Gain tuning (``coopmanip tune``): controller gains that keep every torque command within the
+limits with margin while minimizing the steady error, over a stated uncertainty set.
+
+The search is Optuna's TPE sampler (seeded, with constraints), driven through its ask/tell
+interface. Each candidate is run on every sample of the uncertainty set (the planned runs of a
+sweep file; without one, the scenario as it is) by the sweep's own machinery
+(:func:`~coopmanip.app.sweep.run_one` on a Dask client), and is scored by its worst sample::
+
+    objective    = max_u  metric_u                                 (default steady_position_error_m [m])
+    c_torque     = max_u  torque_ratio_max_u - max_torque_ratio     (every command within margin)
+    c_completed  = 1 - min_u sim_time_s_u / duration                (every sample ran to its end)
+    c_clipped    = max_u  clipped_calls_u                           (PPC "clip": no ratio was clipped)
+
+A candidate is feasible when every ``c <= 0``. A PPC run that leaves a funnel stops
+(``on_funnel_exit = "stop"``), so ``c_completed <= 0`` also means the funnels were kept.
+``torque_ratio_max`` is taken over every control call, before saturation. Optuna ranks feasible
+trials by objective and the infeasible ones after them, by their total violation. A sample
+without a steady error (it stopped early) is scored by its largest error over the whole run
+instead (``max_position_error_m`` for ``steady_position_error_m``); it is infeasible anyway.
+
+Trial 0 is always the scenario's own gains (the baseline). The gains and the tuned file:
+:mod:`coopmanip.app.tune_space`.
+
+Candidates are evaluated in batches of ``ceil(workers / samples)`` trials (one Dask task per
+run): the same seed and the same number of workers give the same trials.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .sweep import RUNS, SweepRun, dask_client, run_one, write_row
+from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text
+
+__all__ = [
+    "CONSTRAINTS",
+    "OBJECTIVES",
+    "TrialScore",
+    "TuneOutcome",
+    "TuneResult",
+    "TuneSettings",
+    "evidence_dir",
+    "score_trial",
+    "settings_for",
+    "tune",
+    "tune_scenario",
+    "write_evidence",
+]
+
+log = logging.getLogger(__name__)
+
+#: The constraints of a trial, in :attr:`TrialScore.constraints` order (feasible: all <= 0).
+CONSTRAINTS = ("c_torque", "c_completed", "c_clipped")
+
+#: A sample's fallback when its steady metric is missing (the run stopped before the steady window).
+_FALLBACK = {
+    "steady_position_error_m": "max_position_error_m",
+    "steady_orientation_error_rad": "max_orientation_error_rad",
+}
+#: The objective of a trial none of whose samples logged anything (an invalid candidate).
+_NO_VALUE = 1e3
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """What a tuning searches and how it scores. ``duration`` [s]: each candidate run;
+    ``uncertainty``: the samples (path -> value each; ``({},)``: the scenario as it is), named by
+    ``uncertainty_source``; ``max_torque_ratio``: the largest |command| / limit allowed."""
+
+    scenario: str
+    gains: tuple[Gain, ...]
+    duration: float
+    trials: int = 40
+    seed: int = 0
+    objective: str = "steady_position_error_m"
+    max_torque_ratio: float = 0.9
+    uncertainty: tuple[dict[str, Any], ...] = ({},)
+    uncertainty_source: str = "none: the scenario as it is"
+    verify_duration: float | None = None
+
+    def __post_init__(self):
+        if self.trials < 1:
+            raise InputError(f"--trials {self.trials}: give at least 1 (trial 0 is the scenario's own gains)")
+        if not 0 < self.max_torque_ratio:
+            raise InputError(f"--max-torque-ratio {self.max_torque_ratio}: give a positive ratio, e.g. 0.9")
+        clash = {t for g in self.gains for t in g.targets} & {p for u in self.uncertainty for p in u}
+        if clash:
+            raise InputError(
+                f"--uncertainty varies {', '.join(sorted(clash))}, which is also tuned; tune it or vary it, not both"
+            )
+
+
+@dataclass(frozen=True)
+class TrialScore:
+    """A candidate scored by its worst sample (module docstring). ``torque_ratio``: the largest
+    ``torque_ratio_max``; ``survived``: the smallest fraction of the duration a sample ran;
+    ``constraints``: ``(c_torque, c_completed, c_clipped)``, feasible when all are <= 0."""
+
+    objective: float
+    torque_ratio: float
+    survived: float
+    clipped_calls: int
+    completed: int
+    samples: int
+    constraints: tuple[float, float, float]
+    feasible: bool
+    errors: tuple[str, ...] = ()
+
+
+def _num(v: Any) -> float:
+    return float(v) if _is_number(v) and v is not None else float("nan")
+
+
+def score_trial(rows: Sequence[dict], settings: TuneSettings, duration: float | None = None) -> TrialScore:
+    """Score one candidate from its sample rows (:func:`~coopmanip.app.sweep.run_one`)."""
+    T = settings.duration if duration is None else duration
+    objective, torque, survived, clipped = [], [], [], []
+    for r in rows:
+        v = _num(r.get(settings.objective))
+        if not np.isfinite(v) and settings.objective in _FALLBACK:
+            v = _num(r.get(_FALLBACK[settings.objective]))
+        objective.append(v)
+        torque.append(_num(r.get("torque_ratio_max")))
+        ran = _num(r.get("sim_time_s")) if r.get("status") != "error" else 0.0
+        survived.append(min(ran / T, 1.0) if np.isfinite(ran) else 0.0)
+        clipped.append(int(r.get("clipped_calls") or 0))
+    completed = sum(r.get("status") == "completed" for r in rows)
+    obj = float(np.nanmax(objective)) if np.any(np.isfinite(objective)) else _NO_VALUE
+    tq = float(np.nanmax(torque)) if np.any(np.isfinite(torque)) else float("inf")
+    c_torque = tq - settings.max_torque_ratio if np.isfinite(tq) else 1.0  # no command logged: count as violated
+    c_completed = 1.0 - min(survived) if completed < len(rows) else 0.0
+    if completed < len(rows):
+        c_completed = max(c_completed, 1e-6)  # a run that stopped at its last step is still not complete
+    cons = (float(c_torque), float(c_completed), float(max(clipped)))
+    errors = tuple(sorted({str(r["error"]) for r in rows if r.get("error")}))
+    return TrialScore(
+        obj, tq, min(survived), max(clipped), completed, len(rows), cons, all(c <= 0 for c in cons), errors
+    )
+
+
+@dataclass
+class TuneResult:
+    """A finished tuning. ``trials``: one row per trial (``x:<gain>`` the searched numbers,
+    ``value:<target>`` the scenario values as JSON, the score); ``runs``: every run's row;
+    ``best``: the best feasible trial's number, ``None`` if no candidate was feasible;
+    ``verify``: the best candidate re-run over ``settings.verify_duration`` (None: not asked)."""
+
+    settings: TuneSettings
+    trials: Any  # pandas.DataFrame
+    runs: Any  # pandas.DataFrame
+    best: int | None
+    baseline: TrialScore
+    best_score: TrialScore | None
+    best_values: dict[str, Any] = field(default_factory=dict)
+    verify: TrialScore | None = None
+
+    def summary(self) -> dict:
+        """The evidence as JSON data (written to ``tune.json``)."""
+        s = self.settings
+        return {
+            "scenario": s.scenario,
+            "sampler": "optuna TPESampler (multivariate, constant liar, constraints)",
+            "trials": s.trials,
+            "seed": s.seed,
+            "duration_s": s.duration,
+            "objective": s.objective,
+            "max_torque_ratio": s.max_torque_ratio,
+            "uncertainty": {"source": s.uncertainty_source, "samples": list(s.uncertainty)},
+            "gains": [
+                {
+                    "path": g.path,
+                    "targets": list(g.targets),
+                    "scenario_values": list(g.bases),
+                    "low": g.low,
+                    "high": g.high,
+                    "as": "factor on the scenario value" if g.factor else "value",
+                }
+                for g in s.gains
+            ],
+            "feasible_trials": int(self.trials["feasible"].sum()),
+            "baseline": asdict(self.baseline),
+            "best_trial": self.best,
+            "best": asdict(self.best_score) if self.best_score is not None else None,
+            "tuned_values": self.best_values,
+            "verify_duration_s": s.verify_duration,
+            "verify": asdict(self.verify) if self.verify is not None else None,
+        }
+
+
+def _trial_row(number: int, params: dict[str, float], gains: Sequence[Gain], score: TrialScore, wall: float) -> dict:
+    row: dict[str, Any] = {"trial": number}
+    for g in gains:
+        row[f"x:{g.path}"] = params[g.path]
+        for t, v in g.values(params[g.path]).items():
+            row[f"value:{t}"] = json.dumps(v)
+    row |= {
+        "objective": score.objective,
+        "torque_ratio": score.torque_ratio,
+        "survived": score.survived,
+        "clipped_calls": score.clipped_calls,
+        "completed": score.completed,
+        "samples": score.samples,
+        "feasible": score.feasible,
+        "violation": float(sum(max(c, 0.0) for c in score.constraints)),
+        "errors": "; ".join(score.errors),
+        "wall_s": wall,
+    }
+    return row
+
+
+def _values(gains: Sequence[Gain], params: dict[str, float]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for g in gains:
+        out |= g.values(params[g.path])
+    return out
+
+
+def _evaluate(client, base_text, settings, batch, duration, out_rows, on_run) -> list[tuple[list[dict], float]]:
+    """Run every (candidate, sample) of ``batch`` (``(trial, values)`` pairs; trial -1: the
+    verification) on ``client``; each row is written to ``out_rows`` as it completes. Returns per
+    candidate its rows in sample order and their total wall time [s]."""
+    from distributed import as_completed
+
+    U = len(settings.uncertainty)
+    futures = {}
+    for b, (trial, values) in enumerate(batch):
+        index = (settings.trials if trial < 0 else trial) * U  # run indices: trial-major, verification last
+        for u, unc in enumerate(settings.uncertainty):
+            run = SweepRun(index + u, {**unc, **values})
+            futures[client.submit(run_one, base_text, run, duration, None, pure=False)] = (b, u, trial)
+    got: list[list[Any]] = [[None] * U for _ in batch]
+    for fut in as_completed(list(futures)):
+        b, u, trial = futures[fut]
+        row = fut.result()
+        got[b][u] = row
+        write_row(out_rows, row | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"})
+        on_run()
+    return [(rows, float(sum(r["wall_s"] for r in rows))) for rows in got]
+
+
+def tune(
+    settings: TuneSettings,
+    base_text: str,
+    evidence: str | os.PathLike,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TuneResult:
+    """Search the gains (module docstring); run rows go to ``evidence/runs.parquet`` as they
+    complete. The runs go to ``client`` (a ``distributed.Client``) when given, else to a client
+    of :func:`~coopmanip.app.sweep.dask_client`. ``progress(done, total)`` after each run.
+    Returns the :class:`TuneResult` (written by the caller: :func:`write_evidence`)."""
+    import optuna
+    import pandas as pd
+
+    # Through `logging`, never printed; Optuna logs every study and trial at INFO (ours: each trial).
+    optuna.logging.disable_default_handler()
+    optuna.logging.enable_propagation()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    folder = Path(evidence) / RUNS
+    folder.mkdir(parents=True, exist_ok=True)
+    U = len(settings.uncertainty)
+    total = settings.trials * U + (U if settings.verify_duration else 0)
+    done = [0]
+
+    def on_run():
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+
+    dists: dict[str, optuna.distributions.BaseDistribution] = {
+        g.path: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in settings.gains
+    }
+    sampler = optuna.samplers.TPESampler(
+        seed=settings.seed,
+        multivariate=True,
+        constant_liar=True,
+        n_startup_trials=max(1, min(10, settings.trials // 3)),
+    )
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    study.enqueue_trial({g.path: g.baseline for g in settings.gains}, skip_if_exists=False)
+    trial_rows: list[dict] = []
+    scores: dict[int, TrialScore] = {}
+    with dask_client(workers, scheduler, client) as client:
+        slots = max(1, sum(client.nthreads().values()))
+        per_batch = max(1, math.ceil(slots / U))
+        log.info(
+            "tuning %s: %d trials x %d samples, %d trials at a time", settings.scenario, settings.trials, U, per_batch
+        )
+        while len(trial_rows) < settings.trials:
+            n = min(per_batch, settings.trials - len(trial_rows))
+            asked = [study.ask(dists) for _ in range(n)]
+            params = [{g.path: float(t.params[g.path]) for g in settings.gains} for t in asked]
+            batch = [_values(settings.gains, p) for p in params]
+            results = _evaluate(
+                client,
+                base_text,
+                settings,
+                list(zip([t.number for t in asked], batch)),
+                settings.duration,
+                folder,
+                on_run,
+            )
+            for t, p, (rows, wall) in zip(asked, params, results):
+                score = score_trial(rows, settings)
+                for key, c in zip(CONSTRAINTS, score.constraints):
+                    t.set_constraint(key, c)  # TPE ranks infeasible trials after feasible ones
+                study.tell(t, score.objective)
+                scores[t.number] = score
+                trial_rows.append(_trial_row(t.number, p, settings.gains, score, wall))
+                log.info(
+                    "trial %d: objective %.4g, torque ratio %.3g, feasible %s",
+                    t.number,
+                    score.objective,
+                    score.torque_ratio,
+                    score.feasible,
+                )
+        trials = pd.DataFrame(trial_rows)
+        feasible = trials[trials["feasible"]]
+        best = int(feasible.loc[feasible["objective"].idxmin(), "trial"]) if len(feasible) else None
+        best_values, verify = {}, None
+        if best is not None:
+            row = trials[trials["trial"] == best].iloc[0]
+            best_values = _values(settings.gains, {g.path: float(row[f"x:{g.path}"]) for g in settings.gains})
+            if settings.verify_duration:
+                ((rows, _),) = _evaluate(
+                    client, base_text, settings, [(-1, best_values)], settings.verify_duration, folder, on_run
+                )
+                verify = score_trial(rows, settings, settings.verify_duration)
+    from .sweep import read_runs
+
+    return TuneResult(
+        settings,
+        trials,
+        read_runs(evidence),
+        best,
+        scores[0],
+        scores.get(best) if best is not None else None,
+        best_values,
+        verify,
+    )
+
+
+def write_evidence(result: TuneResult, evidence: str | os.PathLike) -> None:
+    """``tune.json`` (settings, baseline, best, verification), ``trials.parquet`` and ``tune.png``."""
+    from ..io.outputs import atomic_write
+    from ..viz.tune import tune_figure
+
+    ev = Path(evidence)
+    with atomic_write(ev / "tune.json") as tmp:
+        tmp.write_text(json.dumps(result.summary(), indent=2, default=float) + "\n")
+    with atomic_write(ev / "trials.parquet") as tmp:
+        result.trials.to_parquet(tmp, index=False)
+    fig = tune_figure(result.trials, result.settings.objective, result.settings.max_torque_ratio, result.best)
+    with atomic_write(ev / "tune.png") as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+#: Metrics a tuning can minimize (the scalar columns of a run's row, worst sample taken).
+OBJECTIVES = (
+    "steady_position_error_m",
+    "steady_orientation_error_rad",
+    "max_position_error_m",
+    "max_orientation_error_rad",
+    "internal_wrench_rms",
+    "saturated_fraction",
+)
+
+
+@dataclass(frozen=True)
+class TuneOutcome:
+    """What ``coopmanip tune`` wrote: the tuned scenario (None when no candidate was feasible)
+    and the evidence folder, with the :class:`TuneResult`."""
+
+    result: TuneResult
+    tuned: Path | None
+    evidence: Path
+
+
+def evidence_dir(out: str | os.PathLike) -> Path:
+    """The evidence folder beside a tuned scenario file: ``tuned.toml`` -> ``tuned-evidence/``."""
+    out = Path(out)
+    return out.with_name(out.stem + "-evidence")
+
+
+def settings_for(
+    scenario,
+    *,
+    gains: Sequence[str] = (),
+    factor_range: tuple[float, float] = FACTOR_RANGE,
+    trials: int = 40,
+    seed: int = 0,
+    duration: float | None = None,
+    objective: str = "steady_position_error_m",
+    max_torque_ratio: float = 0.9,
+    uncertainty: str | os.PathLike | None = None,
+    verify: bool = True,
+) -> TuneSettings:
+    """The :class:`TuneSettings` for a validated scenario; InputError naming the option on bad input.
+
+    ``gains``: ``--gain`` texts (:func:`parse_gain`; none: :func:`default_gains`);
+    ``duration`` [s]: each candidate's run (None: the sweep file's, else the scenario's);
+    ``uncertainty``: a sweep file whose planned runs are the samples; ``verify``: re-run the
+    best candidate over the scenario's duration when the candidates ran shorter.
+    """
+    if objective not in OBJECTIVES:
+        raise InputError(f"--objective {objective}: give one of {', '.join(OBJECTIVES)}")
+    lo, hi = factor_range
+    if not 0 < lo < hi:
+        raise InputError(f"--factor-range {lo:g}:{hi:g}: needs 0 < LO < HI")
+    data = scenario.model_dump(mode="json")
+    gs = [parse_gain(g, data, factor_range) for g in gains] if gains else default_gains(data, factor_range)
+    paths = [g.path for g in gs]
+    if len(set(paths)) < len(paths):
+        raise InputError(
+            f"--gain: a gain is named twice ({', '.join(sorted({p for p in paths if paths.count(p) > 1}))})"
+        )
+    samples: tuple[dict, ...] = ({},)
+    source = "none: the scenario as it is"
+    if uncertainty is not None:
+        from .sweep import load_sweep, plan_runs
+
+        spec, _ = load_sweep(uncertainty)
+        samples = tuple(r.values for r in plan_runs(spec))
+        source = f"{uncertainty} ({spec.mode}, {len(samples)} samples)"
+        if spec.scenario != scenario.name:
+            log.info(
+                "--uncertainty %s: its parameters are applied to %s (its scenario %s is not used)",
+                uncertainty,
+                scenario.name,
+                spec.scenario,
+            )
+        if duration is None:
+            duration = spec.duration
+    full = float(scenario.simulation.duration)
+    T = full if duration is None else float(duration)
+    if not T > 0:
+        raise InputError(f"--duration {T:g}: give a positive duration in seconds")
+    return TuneSettings(
+        scenario.name,
+        tuple(gs),
+        T,
+        trials,
+        seed,
+        objective,
+        max_torque_ratio,
+        samples,
+        source,
+        full if verify and T < full else None,
+    )
+
+
+def _note(result: TuneResult, evidence: Path) -> str:
+    s = result.settings
+    changed = ", ".join(
+        f"{t} {short(b)} -> {short(result.best_values[t])}" for g in s.gains for t, b in zip(g.targets, g.bases)
+    )
+    b, base = result.best_score, result.baseline
+    assert b is not None
+    text = (
+        f"gains tuned by coopmanip tune (Optuna TPE, {s.trials} trials, seed {s.seed}, {s.duration:g} s runs, "
+        f"{len(s.uncertainty)} uncertainty sample(s): {s.uncertainty_source}; "
+        f"|tau_cmd| <= {s.max_torque_ratio:g} of the limits): "
+        f"{changed}. Worst {s.objective}: {b.objective:.4g} (the scenario's gains: {base.objective:.4g}, "
+        f"{'feasible' if base.feasible else 'infeasible'}); worst torque ratio {b.torque_ratio:.3g}."
+    )
+    if result.verify is not None:
+        v = result.verify
+        text += (
+            f" Verified over {s.verify_duration:g} s: {v.completed}/{v.samples} completed, worst {s.objective} "
+            f"{v.objective:.4g}, worst torque ratio {v.torque_ratio:.3g}, "
+            f"{'feasible' if v.feasible else 'NOT feasible'}."
+        )
+    return text + f" Evidence: {evidence.name}/tune.json."
+
+
+def tune_scenario(
+    scenario,
+    text: str,
+    out: str | os.PathLike,
+    settings: TuneSettings,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    overwrite: bool = False,
+    client: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TuneOutcome:
+    """Tune, then write the evidence folder (:func:`evidence_dir`, staged and moved in whole) and,
+    when a candidate was feasible, the tuned scenario ``out`` (atomically; refused if it exists,
+    unless ``overwrite``). Nothing is written on bad input or an interrupt."""
+    from ..io.outputs import atomic_write, commit_output, discard_output, prepare_output
+
+    out = Path(out)
+    if out.suffix != ".toml":
+        raise InputError(f"--out {out}: the tuned scenario is a TOML file; give a name ending in .toml")
+    if out.exists() and not overwrite:
+        raise InputError(f"--out {out} exists; give another file or --overwrite")
+    ev = evidence_dir(out)
+    staging = prepare_output(ev, overwrite=overwrite, option="--out (its evidence folder)")
+    try:
+        result = tune(
+            settings, text, staging.path, workers=workers, scheduler=scheduler, client=client, progress=progress
+        )
+        write_evidence(result, staging.path)
+        tuned = None
+        if result.best is not None:
+            tuned_toml = (
+                f"# Tuned by coopmanip tune from {scenario.name}: the gains of trial {result.best}; how and with\n"
+                f"# what evidence is the last of the deviations ({ev.name}/tune.json).\n"
+                + tuned_text(text, result.best_values, f"{scenario.name}-tuned", _note(result, ev))
+            )
+            with atomic_write(staging.path / out.name) as tmp:  # a copy beside the evidence
+                tmp.write_text(tuned_toml)
+        commit_output(staging)
+    except BaseException:
+        discard_output(staging)
+        raise
+    if result.best is not None:
+        with atomic_write(out) as tmp:
+            tmp.write_text(tuned_toml)
+        tuned = out
+    return TuneOutcome(result, tuned, ev)
