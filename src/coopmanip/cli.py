@@ -341,6 +341,10 @@ def cmd_sweep(args) -> int:
     for r in rows:
         if r.get("status") == "error":
             print(f"  run {r['run']}: {r['error']}", file=sys.stderr)
+    if not args.no_summary:  # also after a rerun with nothing left to run: new thresholds, new page
+        from .app.sweep_summary import write_summary
+
+        print(f"summary: {write_summary(args.out)}")
     return 0
 
 
@@ -482,8 +486,12 @@ VERBS = {
     ),
     "plot": ("figures of a results.h5", ["coopmanip plot out/exp/results.h5 --out out/exp/plots"]),
     "sweep": (
-        "run a scenario over a grid or random set of parameters on Dask: DIR/runs.parquet, one row per run",
-        ["coopmanip sweep examples/payload-sweep.toml --out out/sweep --workers 2"],
+        "run a scenario over a grid or random set of parameters on Dask: DIR/runs.parquet, one row per run, "
+        "and DIR/summary.html",
+        [
+            "coopmanip sweep examples/payload-sweep.toml --out out/sweep --workers 2",
+            "coopmanip sweep examples/payload-sweep.toml --out out/sweep   # again: only rewrites summary.html",
+        ],
     ),
     "compare": (
         "run a scenario on both engines (Pinocchio, MuJoCo) and report their differences",
@@ -577,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
     s.add_argument("--keep-results", action="store_true", help="also keep each run's results.h5 in DIR/results/")
+    s.add_argument(
+        "--no-summary", action="store_true", help="do not write DIR/summary.html (success rates, distributions)"
+    )
     s = verb("compare", cmd_compare)
     s.add_argument("scenario", help="built-in name or TOML path (sampled control)")
     s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)

@@ -7,11 +7,32 @@ import numpy as np
 from ..conventions import rotation_angle_between
 from ..io.results import SimulationResult
 
-__all__ = ["STEADY_FRACTION", "compute_metrics", "steady_window"]
+__all__ = ["SCALAR_METRICS", "STEADY_FRACTION", "compute_metrics", "steady_window"]
 
 #: The steady window is the last ``STEADY_FRACTION`` of the planned duration.
 STEADY_FRACTION = 0.1
 _NOT_STOPS = ("agent_failure", "constraint_drift")  # events a run goes on after
+
+#: The scalar metrics of :func:`compute_metrics` (a sweep's metric columns), name -> unit ("" for a ratio
+#: or a count). ``wall_s`` is the sweep's own: a run's wall time with building, as the sweep measured it.
+SCALAR_METRICS: dict[str, str] = {
+    "sim_time_s": "s",
+    "wall_time_s": "s",
+    "realtime_factor": "",
+    "max_position_error_m": "m",
+    "max_orientation_error_rad": "rad",
+    "steady_position_error_m": "m",
+    "steady_orientation_error_rad": "rad",
+    "funnel_ratio_max": "",
+    "velocity_funnel_ratio_max": "",
+    "torque_ratio_max": "",
+    "torque_ratio_urdf_max": "",
+    "saturated_fraction": "",
+    "clipped_calls": "",
+    "internal_wrench_rms": "N, N m",
+    "constraint_residual_max": "",
+    "wall_s": "s",
+}
 
 
 def _funnel_ratio(r: SimulationResult, e: str, rho: str) -> float | None:

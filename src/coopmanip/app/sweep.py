@@ -16,6 +16,8 @@ by index, e.g. ``arms.0.truth.link_mass_scale``)::
     [[parameters]]
     path = "simulation.sensor.noise_q_std"
     uniform = [0.0, 1e-4]             # random mode: uniform in [lo, hi]
+    [summary]                         # optional: the summary page's thresholds (SummarySpec)
+    steady_position_error_m = 0.005
 
 Each run is built from the base scenario's TOML with the values set, validated
 as any scenario (a value it refuses makes that run an ``error`` row, not the
@@ -53,7 +55,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..errors import InputError
 from .specs import _Spec
@@ -61,6 +63,7 @@ from .specs import _Spec
 __all__ = [
     "SweepSpec",
     "ParameterSpec",
+    "SummarySpec",
     "SweepRun",
     "dask_client",
     "plan_runs",
@@ -96,6 +99,52 @@ class ParameterSpec(_Spec):
         return self
 
 
+#: The metrics a summary page shows when ``[summary] metrics`` is not given (those the table has).
+DEFAULT_SUMMARY_METRICS = (
+    "steady_position_error_m",
+    "steady_orientation_error_rad",
+    "max_position_error_m",
+    "torque_ratio_max",
+    "funnel_ratio_max",
+    "velocity_funnel_ratio_max",
+    "saturated_fraction",
+    "sim_time_s",
+)
+
+
+class SummarySpec(_Spec):
+    """The ``[summary]`` table: the thresholds of the summary page's success criteria
+    (docs/sweeps.md) and the metrics it plots.
+
+    A run keeps a steady error under threshold when both its steady errors are at most
+    ``steady_position_error_m`` [m] and ``steady_orientation_error_rad`` [rad]; its torques
+    are within limits when ``torque_ratio_max`` (max ``|tau_cmd| / limit``) is at most
+    ``torque_ratio``. ``confidence``: of the rates' Wilson intervals (0 < c < 1).
+    ``metrics``: metric columns for the distributions and sensitivity plots (None: the
+    default set, :data:`DEFAULT_SUMMARY_METRICS`, those the table has).
+    """
+
+    steady_position_error_m: float = Field(default=0.005, ge=0)
+    steady_orientation_error_rad: float = Field(default=0.05, ge=0)
+    torque_ratio: float = Field(default=1.0, gt=0)
+    confidence: float = Field(default=0.95, gt=0, lt=1)
+    metrics: list[str] | None = None
+
+    @field_validator("metrics")
+    @classmethod
+    def _known_metrics(cls, v: list[str] | None) -> list[str] | None:
+        from .metrics import SCALAR_METRICS
+
+        if v is None:
+            return v
+        bad = [m for m in v if m not in SCALAR_METRICS]
+        if bad:
+            raise ValueError(f"unknown metric {', '.join(map(repr, bad))}; use some of {', '.join(SCALAR_METRICS)}")
+        if not v:
+            raise ValueError("empty; name at least one metric, or leave metrics out for the default set")
+        return list(dict.fromkeys(v))
+
+
 class SweepSpec(_Spec):
     """A sweep file (module docstring)."""
 
@@ -106,6 +155,7 @@ class SweepSpec(_Spec):
     seed: int = 0
     samples: int = Field(default=10, ge=1)
     parameters: list[ParameterSpec] = Field(min_length=1)
+    summary: SummarySpec = SummarySpec()
 
     @model_validator(mode="after")
     def _grid_values(self):

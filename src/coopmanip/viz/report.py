@@ -34,7 +34,17 @@ from pathlib import Path
 
 from ..io.outputs import atomic_write
 
-__all__ = ["Claim", "render_report", "verdict", "write_report"]
+__all__ = [
+    "CSS",
+    "Claim",
+    "csp_meta",
+    "escape",
+    "png_data_uri",
+    "render_report",
+    "verdict",
+    "write_html",
+    "write_report",
+]
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +81,7 @@ def verdict(holds: bool | None) -> tuple[str, str]:
     raise TypeError(f"Claim.holds must be True, False or None, got {holds!r}")
 
 
-_CSS = """
+CSS = """
 :root { color-scheme: light; }
 body { font-family: "DejaVu Sans", "Helvetica Neue", Arial, sans-serif; margin: 2em auto; max-width: 72em;
        padding: 0 1.5em; color: #1a1a1a; background: #ffffff; line-height: 1.45; }
@@ -95,15 +105,43 @@ a { color: #0969da; }
 """
 
 
-def _read_png(path: Path) -> str:
-    data = Path(path).read_bytes()
+def png_data_uri(data: bytes, name: object = "figure") -> str:
+    """A ``data:image/png;base64,...`` URI of PNG bytes (ValueError naming ``name`` if not a PNG)."""
     if not data.startswith(_PNG_MAGIC):
-        raise ValueError(f"report figure {path}: not a PNG file")
+        raise ValueError(f"report figure {name}: not a PNG file")
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
 
 
-def _e(s: object) -> str:
+def _read_png(path: Path) -> str:
+    return png_data_uri(Path(path).read_bytes(), path)
+
+
+def escape(s: object) -> str:
+    """``str(s)`` HTML-escaped, quotes included (safe in text and in attribute values)."""
     return html.escape(str(s), quote=True)
+
+
+_e = escape
+
+
+def csp_meta(frames: bool = False) -> str:
+    """The ``<meta>`` Content-Security-Policy of a standalone page: nothing may be fetched
+    (images only from ``data:`` URIs, styles only inline); ``frames``: also frames of local files."""
+    return (
+        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; img-src data:; '
+        "style-src 'unsafe-inline'" + ("; frame-src 'self' file:" if frames else "") + '">'
+    )
+
+
+def write_html(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through :func:`~coopmanip.io.outputs.atomic_write`
+    (whole or absent; fsynced before the rename); returns ``path``."""
+    path = Path(path)
+    with atomic_write(path) as tmp, open(tmp, "x", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    return path
 
 
 def render_report(
@@ -159,14 +197,10 @@ def render_report(
         '<html lang="en">',
         "<head>",
         '<meta charset="utf-8">',
-        # Nothing may be fetched: images only from data: URIs, styles only inline.
-        (
-            '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; img-src data:; '
-            "style-src 'unsafe-inline'" + ("; frame-src 'self' file:" if views else "") + '">'
-        ),
+        csp_meta(frames=bool(views)),
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{_e(title)}</title>",
-        f"<style>{_CSS}</style>",
+        f"<style>{CSS}</style>",
         "</head>",
         "<body>",
         f"<h1>{_e(title)}</h1>",
@@ -262,10 +296,7 @@ def write_report(
     """
     path = Path(path)
     text = render_report(title, claims, scenario_table, figures, notes, captions, tables, views)
-    with atomic_write(path) as tmp, open(tmp, "x", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
+    write_html(path, text)
     log.info(
         "wrote report %s (%d claims, %d figures, %.1f kB)",
         path,
