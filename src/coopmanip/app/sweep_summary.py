@@ -94,7 +94,7 @@ class CriterionResult:
     reason: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds DataFrames: compared by identity
 class ParameterSummary:
     """One varied parameter as the page shows it.
 
@@ -114,7 +114,7 @@ class ParameterSummary:
     success: pd.DataFrame
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds DataFrames: compared by identity
 class SweepSummary:
     """The summary of one sweep (:func:`summarize`).
 
@@ -255,40 +255,33 @@ def _has_values(t: pd.DataFrame, name: str) -> bool:
     return bool(np.isfinite(_col(t, name)).any())
 
 
-def _criteria(t: pd.DataFrame, s) -> tuple[list[tuple[str, str, str, pd.Series | None, str]], pd.DataFrame]:
-    """``([(key, label, rule, passed or None, reason)], passed table)`` over the simulated rows ``t``;
-    ``s``: the :class:`~coopmanip.app.sweep.SummarySpec`. A NaN metric fails its criterion."""
+def _criteria(t: pd.DataFrame, s) -> tuple[tuple[CriterionResult, ...], pd.DataFrame]:
+    """``(criteria, passed)`` over the simulated rows ``t`` under ``s`` (the
+    :class:`~coopmanip.app.sweep.SummarySpec`): each criterion with its rate, and one boolean
+    column per applicable criterion. A NaN metric (a run that did not report it) fails."""
+    out: list[CriterionResult] = []
+    passed: dict[str, pd.Series] = {}
+
+    def add(key: str, label: str, rule: str, ok: pd.Series | None, reason: str = "") -> None:
+        rate = None if ok is None else wilson(int(ok.sum()), len(ok), s.confidence)
+        out.append(CriterionResult(key, label, rule, rate, reason))
+        if ok is not None:
+            passed[key] = ok.astype(bool)
+
     completed = t["status"] == "completed"
-    out: list[tuple[str, str, str, pd.Series | None, str]] = [
-        ("completed", "completed", "status = completed (ran its whole duration)", completed, "")
-    ]
+    add("completed", "completed", "status = completed (ran its whole duration)", completed)
     ratios = [c for c in ("funnel_ratio_max", "velocity_funnel_ratio_max") if _has_values(t, c)]
     if ratios:
-        ok = completed & (_col(t, "clipped_calls").fillna(0) == 0)
+        # Tables of every run since "clip" existed have clipped_calls; without the column nothing clipped.
+        ok = completed & ((_col(t, "clipped_calls") == 0) if "clipped_calls" in t else True)
         for c in ratios:
             ok &= _col(t, c) < 1.0
         rule = "completed, " + " and ".join(f"{c} < 1" for c in ratios) + ", no clipped control call"
-        out.append(("funnels", "funnels kept", rule, ok, ""))
+        add("funnels", "funnels kept", rule, ok)
     else:
-        out.append(
-            (
-                "funnels",
-                "funnels kept",
-                "PPC runs only",
-                None,
-                "not applicable: no run has a funnel ratio (not a PPC sweep)",
-            )
-        )
-    torque = _col(t, "torque_ratio_max") <= s.torque_ratio
-    out.append(
-        (
-            "torques",
-            "torques within limits",
-            f"torque_ratio_max (max |tau_cmd| / limit) <= {s.torque_ratio:g}",
-            torque,
-            "",
-        )
-    )
+        add("funnels", "funnels kept", "PPC runs only", None, "not applicable: no run has a funnel ratio (not PPC)")
+    rule = f"torque_ratio_max (max |tau_cmd| / limit over every control call) <= {s.torque_ratio:g}"
+    add("torques", "torques within limits", rule, _col(t, "torque_ratio_max") <= s.torque_ratio)
     steady = (_col(t, "steady_position_error_m") <= s.steady_position_error_m) & (
         _col(t, "steady_orientation_error_rad") <= s.steady_orientation_error_rad
     )
@@ -297,14 +290,10 @@ def _criteria(t: pd.DataFrame, s) -> tuple[list[tuple[str, str, str, pd.Series |
         f"{s.steady_orientation_error_rad:g} rad (maxima over the last {STEADY_FRACTION:.0%} of the duration; "
         "a run that stopped before has none and fails)"
     )
-    out.append(("steady", "steady error under threshold", rule, steady, ""))
-    applied = [p for _, _, _, p, _ in out if p is not None]
-    every = applied[0].copy()
-    for p in applied[1:]:
-        every &= p
-    out.append(("all", "all of the above", "every applicable criterion above", every, ""))
-    passed = pd.DataFrame({k: p.astype(bool) for k, _, _, p, _ in out if p is not None}, index=t.index)
-    return out, passed
+    add("steady", "steady error under threshold", rule, steady)
+    every = pd.concat(list(passed.values()), axis=1).all(axis=1) if len(t) else pd.Series(dtype=bool)
+    add("all", "all of the above", "every applicable criterion above", every)
+    return tuple(out), pd.DataFrame(passed, index=t.index)
 
 
 # --- per parameter -----------------------------------------------------------------------
@@ -356,6 +345,20 @@ def _chosen_metrics(t: pd.DataFrame, s) -> tuple[str, ...]:
     return tuple(m for m in DEFAULT_SUMMARY_METRICS if _has_values(t, m))
 
 
+def _parameter(runs: pd.DataFrame, p: ParameterSpec, passed: pd.DataFrame, confidence: float) -> ParameterSummary:
+    """One parameter's summary; sets its ``level:<path>`` column in ``runs`` and its values there
+    as floats, or as text labels for a categorical one."""
+    col = f"param:{p.path}"
+    if col not in runs:  # a parameter added to the spec after these rows were written
+        runs[col] = pd.Series([None] * len(runs), index=runs.index, dtype=object)
+    labels, levels, grouping = level_labels(runs[col], p)
+    categorical = _is_categorical(runs[col], p)
+    runs[f"level:{p.path}"] = labels
+    runs[col] = labels if categorical else pd.to_numeric(runs[col], errors="coerce").astype(float)
+    success = _success_by_level(labels, levels, passed, confidence)
+    return ParameterSummary(p.path, col, categorical, grouping, _describe(p), success)
+
+
 # --- the summary ---------------------------------------------------------------------------
 
 
@@ -373,31 +376,12 @@ def summarize(table: pd.DataFrame, spec: SweepSpec) -> SweepSummary:
     errors = pd.DataFrame({"run": err["run"].astype(int), "error": err["error"].astype(str)}).reset_index(drop=True)
     runs = table[status != "error"].copy()
     runs["status"] = runs["status"].astype(str)
-    crit, passed = _criteria(runs, s)
-    criteria = tuple(
-        CriterionResult(key, label, rule, None if p is None else wilson(int(p.sum()), len(p), s.confidence), why)
-        for key, label, rule, p, why in crit
-    )
+    criteria, passed = _criteria(runs, s)
     metrics = _chosen_metrics(runs, s)
-    corr: dict[str, dict[str, float]] = {}
-    pval: dict[str, dict[str, float]] = {}
-    params = []
-    for p in spec.parameters:
-        col = f"param:{p.path}"
-        if col not in runs:
-            runs[col] = pd.Series([None] * len(runs), index=runs.index, dtype=object)
-        labels, levels, grouping = level_labels(runs[col], p)
-        categorical = _is_categorical(runs[col], p)
-        runs[f"level:{p.path}"] = labels
-        if categorical:
-            runs[col] = labels
-        else:
-            runs[col] = pd.to_numeric(runs[col], errors="coerce").astype(float)
-            corr[p.path], pval[p.path] = {}, {}
-            for m in metrics:
-                corr[p.path][m], pval[p.path][m] = _spearman(runs[col], _col(runs, m))
-        success = _success_by_level(labels, levels, passed, s.confidence)
-        params.append(ParameterSummary(p.path, col, categorical, grouping, _describe(p), success))
+    params = [_parameter(runs, p, passed, s.confidence) for p in spec.parameters]
+    rho = {p.path: {m: _spearman(runs[p.column], _col(runs, m)) for m in metrics} for p in params if not p.categorical}
+    corr = {k: {m: r for m, (r, _) in v.items()} for k, v in rho.items()}
+    pval = {k: {m: q for m, (_, q) in v.items()} for k, v in rho.items()}
     return SweepSummary(
         name=spec.name,
         scenario=spec.scenario,

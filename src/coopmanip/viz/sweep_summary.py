@@ -68,7 +68,7 @@ class CriterionRow:
     na: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds DataFrames: compared by identity
 class ParameterPanel:
     """One parameter's sensitivity section.
 
@@ -87,7 +87,7 @@ class ParameterPanel:
     success: pd.DataFrame
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds DataFrames: compared by identity
 class SummaryPage:
     """Everything the page shows. ``runs``: the simulated runs (a ``status`` column, the
     parameter and metric columns); ``metrics``: name -> unit, in order; ``distributions``:
