@@ -117,7 +117,7 @@ def test_success_counts_on_a_known_table():
     assert list(sm.passed.index[sm.passed["all"]]) == [0]
     assert sm.statuses == {"completed": 4, "diverged": 1, "error": 1, "stopped": 1}
     assert sm.n_simulated == 6 and sm.n_errors == 1
-    assert sm.errors.to_dict("records") == [{"run": 5, "error": t.loc[5, "error"]}]
+    assert sm.errors.to_dict("records") == [{"run": 5, "controller.g_v": "1", "error": t.loc[5, "error"]}]
     # Each rate's interval is SciPy's at the spec's confidence.
     funnels = next(c for c in sm.criteria if c.key == "funnels").rate
     ci = binomtest(3, 6).proportion_ci(confidence_level=0.95, method="wilson")
@@ -247,6 +247,8 @@ def test_pages_of_empty_all_error_and_single_run_sweeps(tmp_path):
     from coopmanip.app.sweep import ParameterSpec
 
     spec = _spec([ParameterSpec(path="object.mass", values=[1.0, -1.0])], metrics=["steady_position_error_m"])
+    with pytest.raises(InputError, match="sweep.json: No such file"):
+        write_summary(tmp_path)  # not a sweep's folder
     empty = write_summary(_folder(tmp_path / "empty", spec, []))
     text = empty.read_text(encoding="utf-8")
     assert "Nothing has run yet" in text and "0 of 2 planned runs" in text and "<img" not in text
@@ -256,7 +258,8 @@ def test_pages_of_empty_all_error_and_single_run_sweeps(tmp_path):
         for k, m in enumerate([1.0, -1.0])
     ]
     text = write_summary(_folder(tmp_path / "err", spec, errors)).read_text(encoding="utf-8")
-    assert "<td>x &lt;y&gt;</td>" in text and "x <y>" not in text  # reasons listed, escaped
+    # reasons listed (escaped), with the values that gave them
+    assert "<tr><td>1</td><td>-1</td><td>x &lt;y&gt;</td></tr>" in text and "x <y>" not in text
     assert "No run was simulated" in text and re.search(r"<td>completed</td><td[^>]*>0 / 0</td>", text)
 
     one = [{"run": 0, "param:object.mass": 1.0, "status": "stopped", "error": "", "wall_s": 0.1, "sim_time_s": 0.2}]

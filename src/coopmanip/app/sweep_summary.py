@@ -120,7 +120,8 @@ class SweepSummary:
 
     ``runs``: the simulated rows (not ``error``), parameters of categorical
     kind as their text labels, a ``level:<path>`` column with each run's level
-    per parameter; ``passed``: one boolean column per applicable criterion,
+    per parameter; ``errors``: the ``error`` rows, ``run``, a column per parameter
+    path (the value as text) and ``error``; ``passed``: one boolean column per applicable criterion,
     same index; ``distributions``: per metric (index) ``n`` (finite values),
     ``median``, ``p95``, ``min``, ``max``; ``correlations`` / ``p_values``:
     Spearman's rho and its p-value, metric (index) x numeric parameter path
@@ -345,6 +346,16 @@ def _chosen_metrics(t: pd.DataFrame, s) -> tuple[str, ...]:
     return tuple(m for m in DEFAULT_SUMMARY_METRICS if _has_values(t, m))
 
 
+def _error_rows(err: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
+    """The ``error`` rows: ``run``, each parameter's value as text (column: its path), ``error``."""
+    out = pd.DataFrame({"run": err["run"].astype(int)})
+    for p in spec.parameters:
+        col = f"param:{p.path}"
+        out[p.path] = [value_label(v) for v in err[col]] if col in err else ""
+    out["error"] = err["error"].astype(str)
+    return out.reset_index(drop=True)
+
+
 def _parameter(runs: pd.DataFrame, p: ParameterSpec, passed: pd.DataFrame, confidence: float) -> ParameterSummary:
     """One parameter's summary; sets its ``level:<path>`` column in ``runs`` and its values there
     as floats, or as text labels for a categorical one."""
@@ -373,7 +384,7 @@ def summarize(table: pd.DataFrame, spec: SweepSpec) -> SweepSummary:
     status = table["status"].astype(str)
     statuses = {str(k): int(v) for k, v in status.value_counts().sort_index().items()}
     err = table[status == "error"]
-    errors = pd.DataFrame({"run": err["run"].astype(int), "error": err["error"].astype(str)}).reset_index(drop=True)
+    errors = _error_rows(err, spec)
     runs = table[status != "error"].copy()
     runs["status"] = runs["status"].astype(str)
     criteria, passed = _criteria(runs, s)

@@ -101,7 +101,7 @@ class SummaryPage:
     criteria: Sequence[CriterionRow]
     n_simulated: int
     statuses: Mapping[str, int]
-    errors: pd.DataFrame
+    errors: pd.DataFrame  # one row per error row: run, the parameters' values (text), error
     parameters: Sequence[ParameterPanel]
     runs: pd.DataFrame
     metrics: Mapping[str, str]
@@ -346,7 +346,8 @@ def _status_section(page: SummaryPage) -> list[str]:
     out = ["<h2>Status</h2>", _table(("status", "runs", "share"), rows, num=(1, 2), cls="status")]
     if len(page.errors):
         out.append(f"<h3>Error rows ({len(page.errors)})</h3>")
-        out.append(_table(("run", "error"), list(page.errors[["run", "error"]].itertuples(index=False)), cls="errors"))
+        rows = list(page.errors.itertuples(index=False))
+        out.append(_table(list(page.errors.columns), rows, cls="errors"))
     return out
 
 
