@@ -168,6 +168,14 @@ def test_uniform_parameters_are_cut_into_quantile_bins():
     labels, levels, grouping = level_labels(pd.Series([120.0, 480.0, 960.0, 120.0]), g)
     assert grouping == "value" and list(levels["level"]) == ["960", "120", "480"]
     assert list(labels) == ["120", "480", "960", "120"]
+    # Labels have 4 significant digits, more only where two values would read the same.
+    close = ParameterSpec(path="controller.g_v", values=[1.00001, 1.00002, 2.0 / 3.0])
+    assert list(level_labels(pd.Series([1.00001, 1.00002, 2.0 / 3.0]), close)[1]["level"]) == [
+        "1.00001",
+        "1.00002",
+        "0.666667",
+    ]
+    assert list(level_labels(pd.Series([2.0 / 3.0, 0.062]), g)[0]) == ["0.6667", "0.062"]
 
 
 def test_list_valued_parameters_are_text_levels_and_numbers_are_correlated():
@@ -298,6 +306,10 @@ def test_a_real_sweep_summary_in_chromium(tmp_path, capsys):
     sweep(spec, text, out, workers=1)
     table = read_runs(out)
     assert list(table["status"]) == ["completed", "completed", "error"]
+    # Every metric column a run writes is one [summary] metrics may name (the list is in sync).
+    from coopmanip.app.metrics import SCALAR_METRICS
+
+    assert set(table.columns) - {"run", "status", "error", "param:object.mass"} <= set(SCALAR_METRICS)
     page = write_summary(out)
     assert page == out / "summary.html"
     html = page.read_text(encoding="utf-8")

@@ -19,6 +19,7 @@ import datetime as _dt
 import logging
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ __all__ = [
     "SweepSummary",
     "level_labels",
     "summarize",
+    "label_digits",
     "value_label",
     "wilson",
     "write_summary",
@@ -174,16 +176,32 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def value_label(v: Any) -> str:
-    """A parameter value as text: numbers ``%g`` (or all their digits when ``%g`` would round
-    them), lists ``[0.03, 0, 0]``, anything else ``str``."""
+def value_label(v: Any, digits: int = 6) -> str:
+    """A parameter value as text: numbers to ``digits`` significant digits (``%g``), lists
+    ``[0.03, 0, 0]``, anything else ``str``."""
     v = _plain(v)
     if _is_number(v):
-        short = f"{v:g}"
-        return short if float(short) == v else repr(v)
+        return f"{v:.{digits}g}"
     if isinstance(v, list):
-        return "[" + ", ".join(value_label(x) for x in v) + "]"
+        return "[" + ", ".join(value_label(x, digits) for x in v) + "]"
     return str(v)
+
+
+def _numbers_in(v: Any) -> list[float]:
+    v = _plain(v)
+    if _is_number(v):
+        return [float(v)]
+    return [x for e in v for x in _numbers_in(e)] if isinstance(v, list) else []
+
+
+def label_digits(values: Sequence[Any]) -> int:
+    """The fewest significant digits, at least 4, that write distinct numbers in ``values``
+    (nested in lists too) distinctly: short labels that still tell levels apart."""
+    nums = sorted({x for v in values for x in _numbers_in(v)})
+    for d in range(4, 18):
+        if len({f"{x:.{d}g}" for x in nums}) == len(nums):
+            return d
+    return 17
 
 
 def level_labels(values: pd.Series, spec: ParameterSpec | None) -> tuple[pd.Series, pd.DataFrame, str]:
@@ -201,11 +219,13 @@ def level_labels(values: pd.Series, spec: ParameterSpec | None) -> tuple[pd.Seri
     if numeric and spec is not None and spec.uniform is not None:
         labels, levels = _quantile_bins(pd.Series(plain, index=values.index, dtype=float))
         return labels, levels, "bin"
-    labels = pd.Series([value_label(v) for v in plain], index=values.index, dtype=object)
-    order = [value_label(v) for v in (spec.values or [])] if spec is not None and spec.values is not None else []
+    given = list(spec.values or []) if spec is not None else []
+    d = label_digits(given + plain)
+    labels = pd.Series([value_label(v, d) for v in plain], index=values.index, dtype=object)
+    order = [value_label(v, d) for v in given]
     seen = list(dict.fromkeys([o for o in order if o in set(labels)] + list(labels)))
     if numeric:
-        by = {value_label(v): float(v) for v in plain}
+        by = {value_label(v, d): float(v) for v in plain}
         rows = [{"level": s, "lo": by[s], "hi": by[s]} for s in seen]
     else:
         rows = [{"level": s, "lo": math.nan, "hi": math.nan} for s in seen]
@@ -239,7 +259,8 @@ def _describe(spec: ParameterSpec) -> str:
     if spec.uniform is not None:
         return f"uniform in [{spec.uniform[0]:g}, {spec.uniform[1]:g}]"
     vals = spec.values or []
-    return f"{len(vals)} value{'s' if len(vals) != 1 else ''}: " + ", ".join(value_label(v) for v in vals)
+    d = label_digits(vals)
+    return f"{len(vals)} value{'s' if len(vals) != 1 else ''}: " + ", ".join(value_label(v, d) for v in vals)
 
 
 # --- the criteria -----------------------------------------------------------------------
@@ -351,7 +372,9 @@ def _error_rows(err: pd.DataFrame, spec: SweepSpec) -> pd.DataFrame:
     out = pd.DataFrame({"run": err["run"].astype(int)})
     for p in spec.parameters:
         col = f"param:{p.path}"
-        out[p.path] = [value_label(v) for v in err[col]] if col in err else ""
+        vals = [_plain(v) for v in err[col]] if col in err else []
+        d = label_digits(list(p.values or []) + vals)
+        out[p.path] = [value_label(v, d) for v in vals] if col in err else ""
     out["error"] = err["error"].astype(str)
     return out.reset_index(drop=True)
 

@@ -155,6 +155,12 @@ def _axis_label(name: str, unit: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
+def _status_order(status: pd.Series) -> list[str]:
+    """The statuses present: completed, stopped, diverged, then any other, for legends."""
+    known = [s for s in _STATUS_STYLE if (status == s).any()]
+    return known + sorted(set(status) - set(known))
+
+
 def _style(status: str) -> tuple[str, str]:
     return _STATUS_STYLE.get(status, _OTHER_STYLE)
 
@@ -199,8 +205,7 @@ def distributions_figure(page: SummaryPage, metrics: Sequence[str]) -> Figure:
     written, not drawn."""
     fig, axs = _grid(len(metrics), 3, (3.6, 2.6), "Distributions over the simulated runs")
     status = page.runs["status"].astype(str)
-    order = [s for s in ("completed", "stopped", "diverged") if (status == s).any()]
-    order += sorted(set(status) - set(order))
+    order = _status_order(status)
     for ax, m in zip(axs, metrics):
         v_all = pd.to_numeric(page.runs.get(m, pd.Series(dtype=float)), errors="coerce").to_numpy(float)
         fin = np.isfinite(v_all)
@@ -209,13 +214,14 @@ def distributions_figure(page: SummaryPage, metrics: Sequence[str]) -> Figure:
             _constant(ax, _axis_label(m, unit), float(v_all[fin][0]), int(fin.sum()))
             continue
         log = _spans_decades(v_all, page.log_span)
-        data = [v_all[fin & (status.to_numpy() == s)] for s in order]
+        shown = [s for s in order if (fin & (status.to_numpy() == s)).any()]  # a stopped run has no steady error
+        data = [v_all[fin & (status.to_numpy() == s)] for s in shown]
         ax.hist(
             data,
             bins=_hist_edges(v_all[fin], log),
             stacked=True,
-            color=[_style(s)[0] for s in order],
-            label=[f"{s} ({d.size})" for s, d in zip(order, data)],
+            color=[_style(s)[0] for s in shown],
+            label=[f"{s} ({d.size})" for s, d in zip(shown, data)],
             edgecolor="white",
             linewidth=0.5,
         )
@@ -235,6 +241,12 @@ def distributions_figure(page: SummaryPage, metrics: Sequence[str]) -> Figure:
     return fig
 
 
+def _slanted(levels: Sequence[str], room: int = 8) -> dict:
+    """Tick label options: slanted when more than ``room`` levels or long labels would overlap."""
+    crowded = len(levels) > room or sum(len(lv) for lv in levels) > 12 * room
+    return {"rotation": 30, "ha": "right", "rotation_mode": "anchor"} if crowded else {}
+
+
 def _level_ticks(success: pd.DataFrame) -> tuple[list[str], list[int]]:
     first = success.drop_duplicates("level")
     return list(first["level"]), [int(n) for n in first["n"]]
@@ -244,8 +256,8 @@ def success_figure(panel: ParameterPanel, confidence: float) -> Figure:
     """Each applicable criterion's success rate per level of the parameter, with its interval."""
     levels, ns = _level_ticks(panel.success)
     crits = list(dict.fromkeys(panel.success["criterion"]))
-    width = max(5.5, min(11.0, 1.0 + 0.9 * len(levels)))
-    fig, axs = _figure(1, 1, (max(width, 8.0), 3.3), f"Success rate against {panel.path}")
+    width = min(11.0, max(8.0, 1.0 + 0.9 * len(levels)))  # [in]
+    fig, axs = _figure(1, 1, (width, 3.3), f"Success rate against {panel.path}")
     ax = axs[0, 0]
     x = np.arange(len(levels), dtype=float)
     dodge = np.linspace(-0.22, 0.22, len(crits)) if len(crits) > 1 else np.zeros(1)
@@ -263,7 +275,7 @@ def success_figure(panel: ParameterPanel, confidence: float) -> Figure:
             capsize=3,
             label=c,
         )
-    ax.set_xticks(x, [f"{lv}\n(n = {n})" for lv, n in zip(levels, ns)], fontsize=7)
+    ax.set_xticks(x, [f"{lv}\n(n = {n})" for lv, n in zip(levels, ns)], fontsize=7, **_slanted(levels))
     ax.set_xlim(-0.6, len(levels) - 0.4)
     ax.set_ylim(-0.05, 1.05)
     ax.set_ylabel(f"rate ({confidence:.0%} CI)", fontsize=8)
@@ -291,14 +303,14 @@ def scatter_figure(page: SummaryPage, panel: ParameterPanel, metrics: Sequence[s
         x = pd.to_numeric(runs[panel.column], errors="coerce").to_numpy(float)
     for ax, m in zip(axs, metrics):
         y = pd.to_numeric(runs.get(m, pd.Series(np.nan, index=runs.index)), errors="coerce").to_numpy(float)
-        for s in dict.fromkeys(status):
+        for s in _status_order(runs["status"].astype(str)):
             sel = status == s
             c, mk = _style(s)
             ax.scatter(x[sel], y[sel], s=16, c=c, marker=mk, alpha=0.8, label=s, linewidths=0.5)
         if _spans_decades(y, page.log_span):
             ax.set_yscale("log")
         if panel.categorical:
-            ax.set_xticks(range(len(levels)), levels, fontsize=6)
+            ax.set_xticks(range(len(levels)), levels, fontsize=6, **_slanted(levels, 4))
         elif _spans_decades(x, page.log_span):
             ax.set_xscale("log")
         if not np.isfinite(y).any():
