@@ -22,7 +22,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -31,15 +31,19 @@ from ..errors import InputError
 from .metrics import SCALAR_METRICS, STEADY_FRACTION
 from .sweep import DEFAULT_SUMMARY_METRICS, ParameterSpec, SweepSpec, plan_runs, read_runs
 
+if TYPE_CHECKING:
+    from ..viz.sweep_summary import SummaryPage
+
 __all__ = [
     "SUMMARY",
     "CriterionResult",
     "ParameterSummary",
     "Rate",
     "SweepSummary",
-    "level_labels",
-    "summarize",
     "label_digits",
+    "level_labels",
+    "load_spec",
+    "summarize",
     "value_label",
     "wilson",
     "write_summary",
@@ -454,7 +458,8 @@ def load_spec(out: str | os.PathLike) -> SweepSpec:
         raise InputError(f"{path}: {validation_problems(e)[0]}") from None
 
 
-def _page(sm: SweepSummary, generated: str):
+def _page(sm: SweepSummary, generated: str) -> SummaryPage:
+    """The page's plain data (:mod:`coopmanip.viz.sweep_summary`) of a summary; ``generated``: when (text)."""
     from ..viz.sweep_summary import CriterionRow, ParameterPanel, SummaryPage
 
     meta = [
