@@ -12,6 +12,7 @@ __all__ = ["SCALAR_METRICS", "STEADY_FRACTION", "compute_metrics", "steady_windo
 #: The steady window is the last ``STEADY_FRACTION`` of the planned duration.
 STEADY_FRACTION = 0.1
 _NOT_STOPS = ("agent_failure", "constraint_drift")  # events a run goes on after
+_STOP_RATIO = {"e_s": "funnel_ratio_max", "e_v": "velocity_funnel_ratio_max"}  # a funnel exit's quantity
 
 #: The scalar metrics of :func:`compute_metrics` (a sweep's metric columns), name -> unit ("" for a ratio
 #: or a count). ``wall_s`` is the sweep's own: a run's wall time with building, as the sweep measured it.
@@ -137,6 +138,12 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
             vals = [float(a.attrs[attr]) for a in r.agents if np.isfinite(a.attrs[attr])]
             if vals:
                 m[key] = max(vals)
+    # The call that stopped the run is not in the statistics; its ratio is the stop event's
+    # (a run that left a funnel must not read as kept: max |e|/rho >= 1).
+    for e in r.events:
+        key = _STOP_RATIO.get(e.quantity.split("[")[0]) if e.kind == "controller_stop" else None
+        if key is not None and e.value is not None and np.isfinite(e.value):
+            m[key] = max(m[key], float(e.value)) if m[key] is not None else float(e.value)
     m["torque_ratio_max"] = max(ratios)
     m["torque_ratio_urdf_max"] = max(urdf_ratios)
     m["torque_peak_Nm"] = peaks

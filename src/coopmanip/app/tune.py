@@ -523,7 +523,12 @@ def tune_scenario(
             tuned_toml = (
                 f"# Tuned by coopmanip tune from {scenario.name}: the gains of trial {result.best}; how and with\n"
                 f"# what evidence is the last of the deviations ({ev.name}/tune.json).\n"
-                + tuned_text(text, result.best_values, f"{scenario.name}-tuned", _note(result, ev))
+                + tuned_text(
+                    text,
+                    result.best_values,
+                    scenario.name if scenario.name.endswith("-tuned") else f"{scenario.name}-tuned",
+                    _note(result, ev),
+                )
             )
             with atomic_write(staging.path / out.name) as tmp:  # a copy beside the evidence
                 tmp.write_text(tuned_toml)
