@@ -141,9 +141,9 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
     # The call that stopped the run is not in the statistics; its ratio is the stop event's
     # (a run that left a funnel must not read as kept: max |e|/rho >= 1).
     for e in r.events:
-        key = _STOP_RATIO.get(e.quantity.split("[")[0]) if e.kind == "controller_stop" else None
-        if key is not None and e.value is not None and np.isfinite(e.value):
-            m[key] = max(m[key], float(e.value)) if m[key] is not None else float(e.value)
+        ratio = _STOP_RATIO.get(e.quantity.split("[")[0]) if e.kind == "controller_stop" else None
+        if ratio is not None and e.value is not None and np.isfinite(e.value):
+            m[ratio] = max(m[ratio], float(e.value)) if m[ratio] is not None else float(e.value)
     m["torque_ratio_max"] = max(ratios)
     m["torque_ratio_urdf_max"] = max(urdf_ratios)
     m["torque_peak_Nm"] = peaks
