@@ -307,7 +307,7 @@ def _range(text: str, option: str) -> tuple[float, float]:
 
 
 def cmd_tune(args) -> int:
-    from .app.tune import settings_for, tune_scenario
+    from .app.tune import evidence_dir, settings_for, tune_scenario
     from .app.tune_space import short
 
     scn, text = _load(args.scenario)
@@ -328,6 +328,7 @@ def cmd_tune(args) -> int:
         logging.getLogger("distributed").setLevel(logging.ERROR)
         logging.getLogger("optuna").setLevel(logging.WARNING)
     bar = Progress(f"tune {scn.name}", enabled=not args.verbose)
+    evidence = evidence_dir(args.out)
     try:
         done = tune_scenario(
             scn,
@@ -339,9 +340,18 @@ def cmd_tune(args) -> int:
             overwrite=args.overwrite,
             progress=lambda k, n: bar(k / n),
         )
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"coopmanip: interrupted; the finished runs are kept in {evidence}: the same command resumes",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     finally:
         bar.close()
     r = done.result
+    if r.runs_reused:
+        print(f"resumed: {r.runs_reused} runs of the interrupted tuning reused")
     s = r.settings
     print(
         f"{scn.name}: {s.trials} trials x {len(s.uncertainty)} sample(s) of {s.duration:g} s, "
@@ -414,6 +424,13 @@ def cmd_sweep(args) -> int:
             keep_results=args.keep_results,
             progress=lambda done, total: bar(done / total),
         )
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"coopmanip: interrupted; the finished runs are kept in {args.out}/runs.parquet: the same command resumes",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     finally:
         bar.close()
     df = read_runs(args.out)

@@ -255,6 +255,44 @@ def test_the_same_seed_gives_the_same_trials(client, short_scenario, tmp_path):
     assert a["x:controller.k_p"].nunique() == 4  # the sampler moved
 
 
+def test_an_interrupted_tuning_resumes_with_its_finished_runs_and_ends_as_if_never_stopped(
+    client, short_scenario, tmp_path
+):
+    path, unc = short_scenario
+    scn, text = load_scenario(str(path))
+    s = settings_for(scn, gains=["controller.k_p", "controller.K_v"], trials=4, seed=5, duration=0.5, uncertainty=unc)
+    whole = tune_scenario(scn, text, tmp_path / "whole.toml", s, client=client).result
+
+    def stop_after(n):
+        def progress(done, total):
+            if done == n:
+                raise KeyboardInterrupt
+
+        return progress
+
+    out = tmp_path / "t.toml"
+    with pytest.raises(KeyboardInterrupt):
+        tune_scenario(scn, text, out, s, client=client, progress=stop_after(5))
+    ev = tmp_path / "t-evidence"
+    assert not out.exists() and not (ev / "tune.json").exists()
+    kept = len(list((ev / "runs.parquet").glob("run-*.parquet")))
+    assert kept >= 4  # two whole trials (2 samples each), maybe part of the third
+    # other options cannot resume it
+    other = settings_for(
+        scn, gains=["controller.k_p", "controller.K_v"], trials=4, seed=6, duration=0.5, uncertainty=unc
+    )
+    with pytest.raises(InputError, match="unfinished tuning with other settings"):
+        tune_scenario(scn, text, out, other, client=client)
+    r = tune_scenario(scn, text, out, s, client=client).result
+    assert r.runs_reused == kept
+    assert r.trials.drop(columns="wall_s").equals(whole.trials.drop(columns="wall_s"))
+    assert len(r.runs) == len(whole.runs) and r.runs["run"].is_unique
+    assert out.read_text() == (tmp_path / "whole.toml").read_text().replace("whole-evidence", "t-evidence")
+    # finished: a second run refuses instead of redoing it
+    with pytest.raises(InputError, match="exists"):
+        tune_scenario(scn, text, out, s, client=client)
+
+
 def test_no_feasible_candidate_writes_the_evidence_and_no_tuned_file(client, short_scenario, tmp_path):
     path, _ = short_scenario
     scn, text = load_scenario(str(path))

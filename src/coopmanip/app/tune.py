@@ -55,6 +55,7 @@ __all__ = [
     "tune",
     "tune_scenario",
     "write_evidence",
+    "EVIDENCE_FILES",
 ]
 
 log = logging.getLogger(__name__)
@@ -153,7 +154,8 @@ class TuneResult:
     """A finished tuning. ``trials``: one row per trial (``x:<gain>`` the searched numbers,
     ``value:<target>`` the scenario values as JSON, the score); ``runs``: every run's row;
     ``best``: the best feasible trial's number, ``None`` if no candidate was feasible;
-    ``verify``: the best candidate re-run over ``settings.verify_duration`` (None: not asked)."""
+    ``verify``: the best candidate re-run over ``settings.verify_duration`` (None: not asked);
+    ``runs_reused``: runs an interrupted tuning had finished, not run again."""
 
     settings: TuneSettings
     trials: Any  # pandas.DataFrame
@@ -163,6 +165,7 @@ class TuneResult:
     best_score: TrialScore | None
     best_values: dict[str, Any] = field(default_factory=dict)
     verify: TrialScore | None = None
+    runs_reused: int = 0
 
     def summary(self) -> dict:
         """The evidence as JSON data (written to ``tune.json``)."""
@@ -218,6 +221,16 @@ def _trial_row(number: int, params: dict[str, float], gains: Sequence[Gain], sco
     return row
 
 
+def _row_dict(r) -> dict:
+    """A kept row (a pandas Series) as run_one's dict: NaN back to None, arrays to lists."""
+    out = {}
+    for k, v in r.items():
+        if isinstance(v, float) and math.isnan(v):
+            v = None
+        out[k] = v.tolist() if hasattr(v, "tolist") else v
+    return out
+
+
 def _values(gains: Sequence[Gain], params: dict[str, float]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for g in gains:
@@ -225,26 +238,43 @@ def _values(gains: Sequence[Gain], params: dict[str, float]) -> dict[str, Any]:
     return out
 
 
-def _evaluate(client, base_text, settings, batch, duration, out_rows, on_run) -> list[tuple[list[dict], float]]:
+def _same(row: dict, values: dict[str, Any]) -> bool:
+    """Whether a kept row ran exactly these values (a resumed tuning asks again for the same)."""
+    return all(
+        json.dumps(row.get(f"param:{k}"), default=_plain) == json.dumps(v, default=_plain) for k, v in values.items()
+    )
+
+
+def _plain(v: Any) -> Any:
+    return v.tolist() if hasattr(v, "tolist") else str(v)
+
+
+def _evaluate(client, base_text, settings, batch, duration, out_rows, kept, on_run) -> list[tuple[list[dict], float]]:
     """Run every (candidate, sample) of ``batch`` (``(trial, values)`` pairs; trial -1: the
-    verification) on ``client``; each row is written to ``out_rows`` as it completes. Returns per
-    candidate its rows in sample order and their total wall time [s]."""
+    verification) on ``client``; each row is written to ``out_rows`` as it completes. A row in
+    ``kept`` (run index -> row, from an interrupted tuning) with the same values is used instead
+    of running again. Returns per candidate its rows in sample order and their total wall time [s]."""
     from distributed import as_completed
 
     U = len(settings.uncertainty)
     futures = {}
+    got: list[list[Any]] = [[None] * U for _ in batch]
     for b, (trial, values) in enumerate(batch):
         index = (settings.trials if trial < 0 else trial) * U  # run indices: trial-major, verification last
         for u, unc in enumerate(settings.uncertainty):
             run = SweepRun(index + u, {**unc, **values})
+            old = kept.get(run.run)
+            if old is not None and _same(old, run.values):
+                got[b][u] = old
+                on_run(True)
+                continue
             futures[client.submit(run_one, base_text, run, duration, None, pure=False)] = (b, u, trial)
-    got: list[list[Any]] = [[None] * U for _ in batch]
     for fut in as_completed(list(futures)):
         b, u, trial = futures[fut]
-        row = fut.result()
+        row = fut.result() | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"}
         got[b][u] = row
-        write_row(out_rows, row | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"})
-        on_run()
+        write_row(out_rows, row)
+        on_run(False)
     return [(rows, float(sum(r["wall_s"] for r in rows))) for rows in got]
 
 
@@ -269,14 +299,21 @@ def tune(
     optuna.logging.disable_default_handler()
     optuna.logging.enable_propagation()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    from .sweep import read_runs, remove_stale_rows
+
     folder = Path(evidence) / RUNS
     folder.mkdir(parents=True, exist_ok=True)
+    remove_stale_rows(folder)
+    kept = {int(r["run"]): _row_dict(r) for _, r in read_runs(evidence).iterrows()} if any(folder.iterdir()) else {}
+    if kept:
+        log.info("%s: %d runs of an interrupted tuning kept; they are not run again", evidence, len(kept))
     U = len(settings.uncertainty)
     total = settings.trials * U + (U if settings.verify_duration else 0)
-    done = [0]
+    done, reused_runs = [0], [0]
 
-    def on_run():
+    def on_run(reused: bool):
         done[0] += 1
+        reused_runs[0] += reused
         if progress is not None:
             progress(done[0], total)
 
@@ -311,6 +348,7 @@ def tune(
                 list(zip([t.number for t in asked], batch)),
                 settings.duration,
                 folder,
+                kept,
                 on_run,
             )
             for t, p, (rows, wall) in zip(asked, params, results):
@@ -336,11 +374,9 @@ def tune(
             best_values = _values(settings.gains, {g.path: float(row[f"x:{g.path}"]) for g in settings.gains})
             if settings.verify_duration:
                 ((rows, _),) = _evaluate(
-                    client, base_text, settings, [(-1, best_values)], settings.verify_duration, folder, on_run
+                    client, base_text, settings, [(-1, best_values)], settings.verify_duration, folder, kept, on_run
                 )
                 verify = score_trial(rows, settings, settings.verify_duration)
-    from .sweep import read_runs
-
     return TuneResult(
         settings,
         trials,
@@ -350,25 +386,29 @@ def tune(
         scores.get(best) if best is not None else None,
         best_values,
         verify,
+        reused_runs[0],
     )
 
 
 def write_evidence(result: TuneResult, evidence: str | os.PathLike) -> None:
-    """``tune.json`` (settings, baseline, best, verification), ``trials.parquet`` and ``tune.png``."""
+    """``trials.parquet``, ``tune.png``, then ``tune.json`` (settings, baseline, best,
+    verification), last: its presence marks a finished tuning."""
+    import matplotlib.pyplot as plt
+
     from ..io.outputs import atomic_write
     from ..viz.tune import tune_figure
 
     ev = Path(evidence)
-    with atomic_write(ev / "tune.json") as tmp:
-        tmp.write_text(json.dumps(result.summary(), indent=2, default=float) + "\n")
     with atomic_write(ev / "trials.parquet") as tmp:
         result.trials.to_parquet(tmp, index=False)
     fig = tune_figure(result.trials, result.settings.objective, result.settings.max_torque_ratio, result.best)
-    with atomic_write(ev / "tune.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    try:
+        with atomic_write(ev / "tune.png") as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    finally:
+        plt.close(fig)
+    with atomic_write(ev / "tune.json") as tmp:
+        tmp.write_text(json.dumps(result.summary(), indent=2, default=float) + "\n")
 
 
 #: Metrics a tuning can minimize (the scalar columns of a run's row, worst sample taken).
@@ -489,6 +529,45 @@ def _note(result: TuneResult, evidence: Path) -> str:
     return text + f" Evidence: {evidence.name}/tune.json."
 
 
+#: What a tuning writes into its evidence folder (``--overwrite`` removes these and nothing else).
+EVIDENCE_FILES = ("settings.json", RUNS, "tune.json", "trials.parquet", "tune.png")
+
+
+def _settings_json(settings: TuneSettings, text: str) -> str:
+    import hashlib
+
+    data = {"settings": asdict(settings), "scenario_sha256": hashlib.sha256(text.encode()).hexdigest()}
+    return json.dumps(data, indent=2, default=float) + "\n"
+
+
+def _prepare_evidence(ev: Path, out: Path, settings_json: str, overwrite: bool) -> None:
+    """Make ``ev`` ready: new, resumed (an unfinished tuning with the same settings), or cleared
+    (``overwrite``: only :data:`EVIDENCE_FILES` and the tuned copy). InputError otherwise."""
+    import shutil
+
+    if ev.exists() and not ev.is_dir():
+        raise InputError(f"--out {out}: its evidence folder {ev} is a file; move it or give another --out")
+    names = {p.name for p in ev.iterdir()} if ev.is_dir() else set()
+    ours = set(EVIDENCE_FILES) | {out.name}
+    if names and overwrite:
+        if names - ours:
+            raise InputError(
+                f"--overwrite: {ev} holds files no tuning wrote ({', '.join(sorted(names - ours))}); move them"
+            )
+        for n in names:
+            shutil.rmtree(ev / n) if (ev / n).is_dir() else (ev / n).unlink()
+    elif "tune.json" in names:
+        raise InputError(f"--out {out}: {ev} holds a finished tuning; give another --out or --overwrite")
+    elif names:
+        old = (ev / "settings.json").read_text() if "settings.json" in names else None
+        if old != settings_json:
+            raise InputError(
+                f"--out {out}: {ev} holds an unfinished tuning with other settings or another scenario; "
+                "run it with its own options to resume it, or give --overwrite"
+            )
+    ev.mkdir(parents=True, exist_ok=True)
+
+
 def tune_scenario(
     scenario,
     text: str,
@@ -501,10 +580,16 @@ def tune_scenario(
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> TuneOutcome:
-    """Tune, then write the evidence folder (:func:`evidence_dir`, staged and moved in whole) and,
-    when a candidate was feasible, the tuned scenario ``out`` (atomically; refused if it exists,
-    unless ``overwrite``). Nothing is written on bad input or an interrupt."""
-    from ..io.outputs import atomic_write, commit_output, discard_output, prepare_output
+    """Tune into the evidence folder (:func:`evidence_dir`) and, when a candidate was feasible,
+    write the tuned scenario ``out`` (atomically; refused if it exists, unless ``overwrite``).
+
+    Each run's row is kept in ``evidence/runs.parquet`` as it completes: an interrupted or
+    killed tuning run again with the same options resumes, reusing every finished run (the
+    seeded sampler asks for the same candidates again), and ends with the same trials as one
+    that was never interrupted. ``tune.json``, written last, marks a finished tuning. Bad input
+    writes nothing.
+    """
+    from ..io.outputs import atomic_write
 
     out = Path(out)
     if out.suffix != ".toml":
@@ -512,31 +597,25 @@ def tune_scenario(
     if out.exists() and not overwrite:
         raise InputError(f"--out {out} exists; give another file or --overwrite")
     ev = evidence_dir(out)
-    staging = prepare_output(ev, overwrite=overwrite, option="--out (its evidence folder)")
-    try:
-        result = tune(
-            settings, text, staging.path, workers=workers, scheduler=scheduler, client=client, progress=progress
-        )
-        write_evidence(result, staging.path)
-        tuned = None
-        if result.best is not None:
-            tuned_toml = (
-                f"# Tuned by coopmanip tune from {scenario.name}: the gains of trial {result.best}; how and with\n"
-                f"# what evidence is the last of the deviations ({ev.name}/tune.json).\n"
-                + tuned_text(
-                    text,
-                    result.best_values,
-                    scenario.name if scenario.name.endswith("-tuned") else f"{scenario.name}-tuned",
-                    _note(result, ev),
-                )
-            )
-            with atomic_write(staging.path / out.name) as tmp:  # a copy beside the evidence
-                tmp.write_text(tuned_toml)
-        commit_output(staging)
-    except BaseException:
-        discard_output(staging)
-        raise
+    settings_json = _settings_json(settings, text)
+    _prepare_evidence(ev, out, settings_json, overwrite)
+    with atomic_write(ev / "settings.json") as tmp:
+        tmp.write_text(settings_json)
+    result = tune(settings, text, ev, workers=workers, scheduler=scheduler, client=client, progress=progress)
+    tuned = None
     if result.best is not None:
+        name = scenario.name if scenario.name.endswith("-tuned") else f"{scenario.name}-tuned"
+        tuned_toml = (
+            f"# Tuned by coopmanip tune from {scenario.name}: the gains of trial {result.best}; how and with\n"
+            f"# what evidence is the last of the deviations ({ev.name}/tune.json).\n"
+            + tuned_text(text, result.best_values, name, _note(result, ev))
+        )
+        with atomic_write(ev / out.name) as tmp:  # a copy beside the evidence
+            tmp.write_text(tuned_toml)
+    write_evidence(result, ev)
+    if result.best is not None:
+        if out.exists() and overwrite:
+            out.unlink()
         with atomic_write(out) as tmp:
             tmp.write_text(tuned_toml)
         tuned = out
