@@ -366,6 +366,7 @@ def cmd_tune(args) -> int:
         (f"worst {s.objective}", "objective", "{:.4g}"),
         ("worst |tau_cmd| / limit", "torque_ratio", "{:.3g}"),
         ("samples completed", "completed", "{:d}"),
+        *((("largest sampled-data margin (< 2)", "sampled_margin", "{:.3g}"),) if s.sampled_margin else ()),
     ):
         base = getattr(r.baseline, key)
         tuned = getattr(r.best_score, key) if r.best_score is not None else None

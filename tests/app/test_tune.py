@@ -5,6 +5,7 @@ The end-to-end tunings run 1 s of paper-exp-adaptive (two planar WidowX at 120 H
 run) on one 2-worker cluster shared by the module, so they time the machinery, not the physics.
 """
 
+import dataclasses
 import json
 import tomllib
 
@@ -143,22 +144,40 @@ def test_a_candidate_is_scored_by_its_worst_sample():
     s = _settings(max_torque_ratio=0.9)
     sc = score_trial([_row(steady=1e-3, torque=0.5), _row(steady=4e-3, torque=0.8)], s)
     assert sc.feasible and sc.objective == 4e-3 and sc.torque_ratio == 0.8
-    assert sc.constraints == pytest.approx((0.8 - 0.9, 0.0, 0.0), abs=1e-15) and sc.completed == sc.samples == 2
-    # one command over the margin: infeasible by exactly the excess
+    assert sc.constraints == pytest.approx((np.log(0.8 / 0.9), 0.0, 0.0, 0.0), abs=1e-15)
+    assert sc.completed == sc.samples == 2
+    # one command over the margin: infeasible by the log of the excess
     sc = score_trial([_row(torque=0.95), _row()], s)
-    assert not sc.feasible and sc.constraints[0] == pytest.approx(0.05, abs=1e-15)
+    assert not sc.feasible and sc.constraints[0] == pytest.approx(np.log(0.95 / 0.9), abs=1e-15)
     # a sample stopped at 2.5 of 10 s: no steady error, scored by its largest error; 75 % missing
     sc = score_trial([_row(), _row(status="stopped", steady=None, err=0.2, t=2.5)], s)
     assert not sc.feasible and sc.objective == 0.2 and sc.survived == 0.25
-    assert sc.constraints[1] == pytest.approx(0.75) and sc.completed == 1
+    assert sc.constraints[1] == pytest.approx(75.0) and sc.completed == 1
+    # finishing comes first: stopping at 90 % weighs more than a command 100x over the limit
+    stops = score_trial([_row(status="stopped", steady=None, t=9.0, torque=0.5)], s)
+    over = score_trial([_row(torque=90.0)], s)
+    assert sum(stops.constraints) > sum(over.constraints) > 0
     # an invalid candidate (the scenario refused it) never ran
     bad = {"status": "error", "error": "invalid scenario: controller.k_p: must be positive"}
     sc = score_trial([bad], s)
-    assert not sc.feasible and sc.constraints[1] == 1.0 and sc.constraints[0] > 0 and sc.errors == (bad["error"],)
+    assert not sc.feasible and sc.constraints[1] == 100.0 and sc.constraints[0] > 0 and sc.errors == (bad["error"],)
     # PPC with on_funnel_exit = "clip": a clipped ratio is a kept funnel only in name
     sc = score_trial([_row(clipped=3)], s)
     assert not sc.feasible and sc.constraints[2] == 3.0
-    assert len(CONSTRAINTS) == 3
+    # sampled PPC: the check's sampled-data margin must stay below 2 (only when asked)
+    rows = [_row() | {"sampled_margin_max": 1.5}, _row() | {"sampled_margin_max": 2.2}]
+    assert score_trial(rows, s).feasible and score_trial(rows, s).sampled_margin == 2.2
+    ppc = dataclasses.replace(s, sampled_margin=True)
+    sc = score_trial(rows, ppc)
+    assert not sc.feasible and sc.constraints[3] == pytest.approx(np.log(2.2 / 2.0), abs=1e-15)
+    assert score_trial(rows[:1], ppc).feasible
+    assert CONSTRAINTS == ("c_torque", "c_completed", "c_clipped", "c_sampled")
+
+
+def test_the_sampled_data_margin_is_constrained_for_sampled_ppc_only():
+    for name, expected in [("paper-sim-ppc-1khz", True), ("paper-sim-ppc", False), ("paper-exp-adaptive", False)]:
+        scn, _ = load_scenario(name)
+        assert settings_for(scn, trials=1, duration=0.1).sampled_margin is expected, name
 
 
 def test_settings_refuse_what_cannot_be_tuned(tmp_path):
@@ -355,3 +374,20 @@ def test_the_shipped_tuned_ppc_keeps_its_funnels_at_1khz_where_the_printed_gains
     # the tuning's own numbers: the same run, bit for bit
     assert m["steady_position_error_m"] == ev["best"]["objective"]
     assert m["torque_ratio_max"] == ev["best"]["torque_ratio"]
+
+
+def test_a_runs_sampled_data_margin_is_the_checks():
+    """run_one(margin=True) adds coopmanip check's sampled-data estimate of the same variant."""
+    from coopmanip.app.build import build_run
+    from coopmanip.app.check import check_run
+    from coopmanip.app.scenario import Scenario
+    from coopmanip.app.sweep import variant_text
+
+    _, text = load_scenario("paper-exp-ppc")
+    values = {"controller.g_v": 0.5}
+    row = run_one(text, SweepRun(0, values), 0.3, margin=True)
+    scn = Scenario.model_validate_json(variant_text(text, values, 0.3), strict=True)
+    est = check_run(build_run(scn, text)).sampled_data
+    assert est is not None and row["sampled_margin_max"] == est.max_margin
+    assert row["sampled_min_rate_hz"] == est.min_control_rate
+    assert "sampled_margin_max" not in run_one(text, SweepRun(0, values), 0.3)

@@ -227,8 +227,15 @@ def variant_text(base_text: str, values: dict[str, Any], duration: float | None)
     return json.dumps(data)
 
 
-def run_one(base_text: str, run: SweepRun, duration: float | None, keep: str | None = None) -> dict:
-    """One run of the sweep, reduced to its row (never raises for a bad variant or a failed run)."""
+def run_one(
+    base_text: str, run: SweepRun, duration: float | None, keep: str | None = None, margin: bool = False
+) -> dict:
+    """One run of the sweep, reduced to its row (never raises for a bad variant or a failed run).
+
+    ``margin``: also the PPC's sampled-data estimate along the desired trajectory
+    (:func:`~coopmanip.app.sampled_data.sampled_data_estimate`, as ``coopmanip check``):
+    ``sampled_margin_max`` (the largest ``T lambda_max(M~^-1 K)``, unstable from 2) and
+    ``sampled_min_rate_hz``; None for other controllers."""
     from pydantic import ValidationError
 
     from ..sim.runner import simulate
@@ -241,6 +248,16 @@ def run_one(base_text: str, run: SweepRun, duration: float | None, keep: str | N
     try:
         scn = Scenario.model_validate_json(variant_text(base_text, run.values, duration), strict=True)
         rs = build_run(scn, base_text)
+        if margin:
+            from .sampled_data import sampled_data_estimate
+
+            try:
+                est = sampled_data_estimate(rs)  # before the run: it initializes the controllers
+            except ValueError as e:  # IK failed along the trajectory: the run itself may still go
+                log.warning("run %d: no sampled-data estimate (%s)", run.run, e)
+                est = None
+            row["sampled_margin_max"] = est.max_margin if est is not None else None
+            row["sampled_min_rate_hz"] = est.min_control_rate if est is not None else None
         res = simulate(
             rs.plant, rs.controllers, rs.q0, rs.v0, rs.config, rs.disturbances, rs.trajectory, rs.distribution
         )

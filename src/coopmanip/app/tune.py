@@ -7,16 +7,28 @@ sweep file; without one, the scenario as it is) by the sweep's own machinery
 (:func:`~coopmanip.app.sweep.run_one` on a Dask client), and is scored by its worst sample::
 
     objective    = max_u  metric_u                                 (default steady_position_error_m [m])
-    c_torque     = max_u  torque_ratio_max_u - max_torque_ratio     (every command within margin)
-    c_completed  = 1 - min_u sim_time_s_u / duration                (every sample ran to its end)
-    c_clipped    = max_u  clipped_calls_u                           (PPC "clip": no ratio was clipped)
+    c_torque     = ln(max_u torque_ratio_max_u / max_torque_ratio)     (every command within margin)
+    c_completed  = 100 (1 - min_u sim_time_s_u / duration)             (every sample ran to its end)
+    c_clipped    = max_u  clipped_calls_u                              (PPC "clip": no ratio was clipped)
+    c_sampled    = ln(max_u sampled_margin_max_u / 2)                  (sampled PPC: T lambda_max < 2)
 
 A candidate is feasible when every ``c <= 0``. A PPC run that leaves a funnel stops
 (``on_funnel_exit = "stop"``), so ``c_completed <= 0`` also means the funnels were kept.
-``torque_ratio_max`` is taken over every control call, before saturation. Optuna ranks feasible
-trials by objective and the infeasible ones after them, by their total violation. A sample
-without a steady error (it stopped early) is scored by its largest error over the whole run
-instead (``max_position_error_m`` for ``steady_position_error_m``); it is infeasible anyway.
+``c_sampled`` (PPC under sampled control only; 0 otherwise) is ``coopmanip check``'s
+sampled-data margin along the desired trajectory over the run (docs/check.md): a candidate
+that finishes its run while the margin crosses 2 near the end (its funnels still narrowing)
+would leave a funnel soon after, as a two-Panda tuning showed (completed 20 s; the check put
+the crossing at 19.6 s). ``torque_ratio_max`` is taken over every control call, before
+saturation. A sample without a
+steady error (it stopped early) is scored by its largest error over the whole run instead
+(``max_position_error_m`` for ``steady_position_error_m``); it is infeasible anyway.
+
+Optuna ranks feasible trials by objective and the infeasible ones after them by the sum of
+their violations, so the scales matter. A run that stops early commands less than one that goes
+on (it stops before its torques grow): a linear torque excess drew the search towards early
+stops (150 trials of a two-Panda PPC, none finishing). Hence the logarithm (a command 100x
+over the limit weighs 4.6) against a survival weighted by 100 (stopping at 95 % of the run
+weighs 5): finishing comes first.
 
 Trial 0 is always the scenario's own gains (the baseline). The gains and the tuned file:
 :mod:`coopmanip.app.tune_space`.
@@ -61,7 +73,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: The constraints of a trial, in :attr:`TrialScore.constraints` order (feasible: all <= 0).
-CONSTRAINTS = ("c_torque", "c_completed", "c_clipped")
+CONSTRAINTS = ("c_torque", "c_completed", "c_clipped", "c_sampled")
 
 #: A sample's fallback when its steady metric is missing (the run stopped before the steady window).
 _FALLBACK = {
@@ -70,13 +82,18 @@ _FALLBACK = {
 }
 #: The objective of a trial none of whose samples logged anything (an invalid candidate).
 _NO_VALUE = 1e3
+#: c_torque of a trial with no command logged (it never ran): as bad as 1e4x the limit.
+_NO_COMMAND = math.log(1e4)
+#: The weight of the missing fraction of a run in c_completed (module docstring).
+SURVIVAL_WEIGHT = 100.0
 
 
 @dataclass(frozen=True)
 class TuneSettings:
     """What a tuning searches and how it scores. ``duration`` [s]: each candidate run;
     ``uncertainty``: the samples (path -> value each; ``({},)``: the scenario as it is), named by
-    ``uncertainty_source``; ``max_torque_ratio``: the largest |command| / limit allowed."""
+    ``uncertainty_source``; ``max_torque_ratio``: the largest |command| / limit allowed;
+    ``sampled_margin``: constrain the sampled-data margin (``c_sampled``; sampled PPC)."""
 
     scenario: str
     gains: tuple[Gain, ...]
@@ -88,6 +105,7 @@ class TuneSettings:
     uncertainty: tuple[dict[str, Any], ...] = ({},)
     uncertainty_source: str = "none: the scenario as it is"
     verify_duration: float | None = None
+    sampled_margin: bool = False
 
     def __post_init__(self):
         if self.trials < 1:
@@ -105,7 +123,8 @@ class TuneSettings:
 class TrialScore:
     """A candidate scored by its worst sample (module docstring). ``torque_ratio``: the largest
     ``torque_ratio_max``; ``survived``: the smallest fraction of the duration a sample ran;
-    ``constraints``: ``(c_torque, c_completed, c_clipped)``, feasible when all are <= 0."""
+    ``sampled_margin``: the largest sampled-data margin (NaN: not estimated);
+    ``constraints``: :data:`CONSTRAINTS` in order, feasible when all are <= 0."""
 
     objective: float
     torque_ratio: float
@@ -113,9 +132,10 @@ class TrialScore:
     clipped_calls: int
     completed: int
     samples: int
-    constraints: tuple[float, float, float]
+    constraints: tuple[float, float, float, float]
     feasible: bool
     errors: tuple[str, ...] = ()
+    sampled_margin: float = float("nan")
 
 
 def _num(v: Any) -> float:
@@ -138,14 +158,17 @@ def score_trial(rows: Sequence[dict], settings: TuneSettings, duration: float | 
     completed = sum(r.get("status") == "completed" for r in rows)
     obj = float(np.nanmax(objective)) if np.any(np.isfinite(objective)) else _NO_VALUE
     tq = float(np.nanmax(torque)) if np.any(np.isfinite(torque)) else float("inf")
-    c_torque = tq - settings.max_torque_ratio if np.isfinite(tq) else 1.0  # no command logged: count as violated
-    c_completed = 1.0 - min(survived) if completed < len(rows) else 0.0
+    c_torque = math.log(tq / settings.max_torque_ratio) if np.isfinite(tq) and tq > 0 else _NO_COMMAND
+    c_completed = SURVIVAL_WEIGHT * (1.0 - min(survived)) if completed < len(rows) else 0.0
     if completed < len(rows):
         c_completed = max(c_completed, 1e-6)  # a run that stopped at its last step is still not complete
-    cons = (float(c_torque), float(c_completed), float(max(clipped)))
+    margins = [_num(r.get("sampled_margin_max")) for r in rows]
+    margin = float(np.nanmax(margins)) if np.any(np.isfinite(margins)) else float("nan")
+    c_sampled = math.log(margin / 2.0) if settings.sampled_margin and np.isfinite(margin) and margin > 0 else 0.0
+    cons = (float(c_torque), float(c_completed), float(max(clipped)), float(c_sampled))
     errors = tuple(sorted({str(r["error"]) for r in rows if r.get("error")}))
     return TrialScore(
-        obj, tq, min(survived), max(clipped), completed, len(rows), cons, all(c <= 0 for c in cons), errors
+        obj, tq, min(survived), max(clipped), completed, len(rows), cons, all(c <= 0 for c in cons), errors, margin
     )
 
 
@@ -178,6 +201,7 @@ class TuneResult:
             "duration_s": s.duration,
             "objective": s.objective,
             "max_torque_ratio": s.max_torque_ratio,
+            "sampled_margin_constrained": s.sampled_margin,
             "uncertainty": {"source": s.uncertainty_source, "samples": list(s.uncertainty)},
             "gains": [
                 {
@@ -211,6 +235,7 @@ def _trial_row(number: int, params: dict[str, float], gains: Sequence[Gain], sco
         "torque_ratio": score.torque_ratio,
         "survived": score.survived,
         "clipped_calls": score.clipped_calls,
+        "sampled_margin": score.sampled_margin,
         "completed": score.completed,
         "samples": score.samples,
         "feasible": score.feasible,
@@ -268,7 +293,8 @@ def _evaluate(client, base_text, settings, batch, duration, out_rows, kept, on_r
                 got[b][u] = old
                 on_run(True)
                 continue
-            futures[client.submit(run_one, base_text, run, duration, None, pure=False)] = (b, u, trial)
+            margin = settings.sampled_margin
+            futures[client.submit(run_one, base_text, run, duration, None, margin, pure=False)] = (b, u, trial)
     for fut in as_completed(list(futures)):
         b, u, trial = futures[fut]
         row = fut.result() | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"}
@@ -502,6 +528,7 @@ def settings_for(
         samples,
         source,
         full if verify and T < full else None,
+        scenario.controller.kind == "ppc" and scenario.simulation.control == "sampled",
     )
 
 
