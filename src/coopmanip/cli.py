@@ -308,7 +308,6 @@ def _range(text: str, option: str) -> tuple[float, float]:
 
 def cmd_tune(args) -> int:
     from .app.tune import evidence_dir, settings_for, tune_scenario
-    from .app.tune_space import short
 
     scn, text = _load(args.scenario)
     settings = settings_for(
@@ -357,26 +356,14 @@ def cmd_tune(args) -> int:
         f"{scn.name}: {s.trials} trials x {len(s.uncertainty)} sample(s) of {s.duration:g} s, "
         f"{int(r.trials['feasible'].sum())} feasible; evidence in {done.evidence}"
     )
-    rows = [("", "scenario's gains", "tuned" if r.best is not None else "no feasible candidate")]
-    best = r.trials[r.trials["trial"] == r.best].iloc[0] if r.best is not None else None
-    for g in s.gains:
-        for t, b in zip(g.targets, g.bases):
-            rows.append((t, short(b), short(json.loads(best[f"value:{t}"])) if best is not None else "-"))
-    for label, key, fmt in (
-        (f"worst {s.objective}", "objective", "{:.4g}"),
-        ("worst |tau_cmd| / limit", "torque_ratio", "{:.3g}"),
-        ("samples completed", "completed", "{:d}"),
-        *((("largest sampled-data margin (< 2)", "sampled_margin", "{:.3g}"),) if s.sampled_margin else ()),
-    ):
-        base = getattr(r.baseline, key)
-        tuned = getattr(r.best_score, key) if r.best_score is not None else None
-        rows.append((label, fmt.format(base), fmt.format(tuned) if tuned is not None else "-"))
+    rows = r.table()
     w = [max(len(str(row[k])) for row in rows) for k in range(3)]
     print("\n".join(f"  {a:<{w[0]}}  {b:<{w[1]}}  {c}" for a, b, c in rows))
     if r.best is None:
         print(
             f"no candidate kept every command within {s.max_torque_ratio:g} of the limits and completed every "
-            f"sample; {args.out} not written (see {done.evidence}/trials.parquet)",
+            f"sample{' with a sampled-data margin below 2' if s.sampled_margin else ''}; {args.out} not written "
+            f"(see {done.evidence}/trials.parquet)",
             file=sys.stderr,
         )
         return 1

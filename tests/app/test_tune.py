@@ -345,11 +345,15 @@ def test_the_cli_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, caps
 
 
 @pytest.mark.slow
-def test_the_shipped_tuned_ppc_keeps_its_funnels_at_1khz_where_the_printed_gains_fail():
-    """examples/paper-sim-ppc-1khz-tuned.toml (docs/tuning.md) over its full 40 s at 1 kHz: every
-    error inside its funnel, every command within 0.9 of the 150 N m limit (the tuning's margin),
-    and the sampled-data check, which knows nothing of the tuning, agrees that the velocity loop's
-    margin T lambda_max stays below 2. The printed gains leave a funnel near 3.9 s (docs/reproduction.md)."""
+@pytest.mark.parametrize(
+    "name, duration",
+    [("paper-sim-ppc-1khz-tuned", 40.0), ("two-panda-ppc-tuned", 20.0)],
+)
+def test_the_shipped_tuned_ppc_keeps_its_funnels_at_1khz_where_the_untuned_gains_fail(name, duration):
+    """The shipped tunings (docs/tuning.md) over their full duration at 1 kHz: every error inside
+    its funnel, every command within 0.9 of the limits (the tuning's margin), and the sampled-data
+    check agrees that the velocity loop's margin T lambda_max stays below 2. Untuned, the paper's
+    gains leave a funnel near 3.9 s (four UR5) and 3.8 s (two Pandas, where the check asks 90 kHz)."""
     from pathlib import Path
 
     from coopmanip.app.build import build_run
@@ -357,10 +361,11 @@ def test_the_shipped_tuned_ppc_keeps_its_funnels_at_1khz_where_the_printed_gains
     from coopmanip.app.metrics import compute_metrics
     from coopmanip.sim.runner import simulate
 
-    path = Path(__file__).parents[2] / "examples" / "paper-sim-ppc-1khz-tuned.toml"
+    path = Path(__file__).parents[2] / "examples" / f"{name}.toml"
     scn, text = load_scenario(str(path))
-    assert scn.simulation.control_rate == 1000.0 and scn.simulation.duration == 40.0
-    ev = json.loads((path.parent / "paper-sim-ppc-1khz-tuned-evidence" / "tune.json").read_text())
+    assert scn.simulation.control_rate in (None, 1000.0) and scn.simulation.dt == 1e-3
+    assert scn.simulation.duration == duration
+    ev = json.loads((path.parent / f"{name}-evidence" / "tune.json").read_text())
     assert ev["tuned_values"]["controller.g_v"] == scn.controller.g_v
     rs = build_run(scn, text)
     report = check_run(rs)
@@ -374,6 +379,7 @@ def test_the_shipped_tuned_ppc_keeps_its_funnels_at_1khz_where_the_printed_gains
     # the tuning's own numbers: the same run, bit for bit
     assert m["steady_position_error_m"] == ev["best"]["objective"]
     assert m["torque_ratio_max"] == ev["best"]["torque_ratio"]
+    assert report.sampled_data.max_margin == ev["best"]["sampled_margin"]
 
 
 def test_a_runs_sampled_data_margin_is_the_checks():

@@ -190,6 +190,26 @@ class TuneResult:
     verify: TrialScore | None = None
     runs_reused: int = 0
 
+    def table(self) -> list[tuple[str, str, str]]:
+        """``(what, the scenario's gains, tuned)`` rows for people: every tuned value (4
+        significant digits) and the scores of the baseline and the best feasible trial."""
+        s = self.settings
+        rows = [("", "scenario's gains", "tuned" if self.best is not None else "no feasible candidate")]
+        for g in s.gains:
+            for t, b in zip(g.targets, g.bases):
+                rows.append((t, short(b), short(self.best_values[t]) if self.best is not None else "-"))
+        scores = [
+            (f"worst {s.objective}", "objective", "{:.4g}"),
+            ("worst |tau_cmd| / limit", "torque_ratio", "{:.3g}"),
+            ("samples completed", "completed", "{:d}"),
+        ]
+        if s.sampled_margin:
+            scores.append(("largest sampled-data margin (< 2)", "sampled_margin", "{:.3g}"))
+        for label, key, fmt in scores:
+            tuned = fmt.format(getattr(self.best_score, key)) if self.best_score is not None else "-"
+            rows.append((label, fmt.format(getattr(self.baseline, key)), tuned))
+        return rows
+
     def summary(self) -> dict:
         """The evidence as JSON data (written to ``tune.json``)."""
         s = self.settings
