@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
@@ -228,11 +229,15 @@ def evaluate_claims(
     return out
 
 
+def _inside_funnels(m: dict) -> bool:
+    """Whether a completed run kept its pose and velocity errors inside their funnels (a missing
+    ratio counts as outside)."""
+    return m["status"] == "completed" and (m["funnel_ratio_max"] or 2) < 1 and (m["velocity_funnel_ratio_max"] or 2) < 1
+
+
 def _ppc_claims(m: dict, suffix: str, control: str) -> list:
     """The simulation PPC's two claims on one run's metrics (``control``: its control model)."""
-    inside = (
-        m["status"] == "completed" and (m["funnel_ratio_max"] or 2) < 1 and (m["velocity_funnel_ratio_max"] or 2) < 1
-    )
+    inside = _inside_funnels(m)
     if control == "continuous":
         note = "continuous time, the laws at every integrator stage, as the paper's simulation ran"
     else:
@@ -257,147 +262,193 @@ def _ppc_claims(m: dict, suffix: str, control: str) -> list:
     ]
 
 
-def _evaluate(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list:
-    C = []
+def _has_errors(m: dict | None) -> TypeGuard[dict]:
+    """Whether a scenario's metrics hold the pose-error statistics (a run that produced samples)."""
+    return bool(m and "max_position_error_m" in m)
+
+
+def _adaptive_convergence_claim(m: dict) -> Claim:
+    ok = (
+        m["status"] == "completed"
+        and m["steady_position_error_m"] <= 0.1 * m["max_position_error_m"]
+        and m["steady_orientation_error_rad"] <= 0.1 * m["max_orientation_error_rad"]
+    )
+    return Claim(
+        "Adaptive: the pose errors converge (simulation)",
+        f"max / last-10% position error {m['max_position_error_m']:.3g} / "
+        f"{_g(m['steady_position_error_m'])} m, "
+        f"orientation {m['max_orientation_error_rad']:.3g} / {_g(m['steady_orientation_error_rad'])} rad"
+        + _stop_text(m),
+        ok,
+        "criterion: steady errors at most 10 % of the worst, run completed",
+    )
+
+
+def _estimate_growth(r: SimulationResult) -> float:
+    """The largest ``||theta_hat(t)|| / ||theta_hat(0)||`` over the agents' estimates and the
+    object's (agent 0's ``theta_O_hat``)."""
+    norms = [np.linalg.norm(a.controller["theta_hat"], axis=1) for a in r.agents]
+    norm_O = np.linalg.norm(r.agents[0].controller["theta_O_hat"], axis=1)
+    return max([n.max() / n[0] for n in norms] + [norm_O.max() / norm_O[0]])
+
+
+def _adaptive_bounded_claim(m: dict, r: SimulationResult) -> Claim:
+    growth = _estimate_growth(r)
+    ok = bool(np.isfinite(growth) and growth < 10 and m["status"] == "completed")
+    return Claim(
+        "Adaptive: the estimates stay bounded (simulation)",
+        f"largest ||theta_hat(t)|| / ||theta_hat(0)|| over agents and the object: {growth:.3g}",
+        ok,
+        "criterion: finite and below 10 over the run",
+    )
+
+
+def _adaptive_torque_claim(m: dict) -> Claim:
+    return Claim(
+        "Adaptive: joint torques within 150 N m (simulation)",
+        f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g}; against the URDF ratings "
+        f"(28 N m wrists) {m['torque_ratio_urdf_max']:.3g}",
+        m["torque_ratio_max"] <= 1.0,
+        "commanded torques, before saturation",
+    )
+
+
+def _adaptive_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list[Claim]:
+    """The simulated adaptive law's claims: convergence, bounded estimates, torques."""
     m = metrics.get(SIM_ADAPTIVE)
-    if m and "max_position_error_m" in m:
-        ok = (
-            m["status"] == "completed"
-            and m["steady_position_error_m"] <= 0.1 * m["max_position_error_m"]
-            and m["steady_orientation_error_rad"] <= 0.1 * m["max_orientation_error_rad"]
-        )
-        C.append(
-            Claim(
-                "Adaptive: the pose errors converge (simulation)",
-                f"max / last-10% position error {m['max_position_error_m']:.3g} / "
-                f"{_g(m['steady_position_error_m'])} m, "
-                f"orientation {m['max_orientation_error_rad']:.3g} / {_g(m['steady_orientation_error_rad'])} rad"
-                + _stop_text(m),
-                ok,
-                "criterion: steady errors at most 10 % of the worst, run completed",
-            )
-        )
-        r = results[SIM_ADAPTIVE]
-        norms = [np.linalg.norm(a.controller["theta_hat"], axis=1) for a in r.agents]
-        norm_O = np.linalg.norm(r.agents[0].controller["theta_O_hat"], axis=1)
-        growth = max([n.max() / n[0] for n in norms] + [norm_O.max() / norm_O[0]])
-        ok = bool(np.isfinite(growth) and growth < 10 and m["status"] == "completed")
-        C.append(
-            Claim(
-                "Adaptive: the estimates stay bounded (simulation)",
-                f"largest ||theta_hat(t)|| / ||theta_hat(0)|| over agents and the object: {growth:.3g}",
-                ok,
-                "criterion: finite and below 10 over the run",
-            )
-        )
-        C.append(
-            Claim(
-                "Adaptive: joint torques within 150 N m (simulation)",
-                f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g}; against the URDF ratings "
-                f"(28 N m wrists) {m['torque_ratio_urdf_max']:.3g}",
-                m["torque_ratio_max"] <= 1.0,
-                "commanded torques, before saturation",
-            )
-        )
+    if not _has_errors(m):
+        return []
+    return [
+        _adaptive_convergence_claim(m),
+        _adaptive_bounded_claim(m, results[SIM_ADAPTIVE]),
+        _adaptive_torque_claim(m),
+    ]
+
+
+def _sim_ppc_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list[Claim]:
+    """The simulated PPC's claims, in continuous time and sampled at 1 kHz (each when it ran)."""
+    out: list[Claim] = []
     for name, suffix in ((SIM_PPC, " (simulation)"), (SIM_PPC_1KHZ, SAMPLED_1KHZ)):
         if name in metrics and "max_position_error_m" in metrics[name]:
             control = results[name].attrs.get("control", "sampled") if name in results else ""
-            C += _ppc_claims(metrics[name], suffix, control)
+            out += _ppc_claims(metrics[name], suffix, control)
+    return out
+
+
+def _integral_abs_pose_error(r: SimulationResult, t_end: float) -> float:
+    """``integral of ||e_s|| dt`` over ``[0, t_end]`` s (agent 0's pose error, left Riemann sum)."""
+    sel = r.time <= t_end
+    e = np.abs(r.agents[0].controller["e_s"][sel])
+    return float(np.sum(np.linalg.norm(e, axis=1)[:-1] * np.diff(r.time[sel])))
+
+
+def _earlier_ppc_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list[Claim]:
+    """The earlier PPC against this paper's: its first-millisecond torque peak and its transient."""
     me, mp = metrics.get(SIM_EARLIER), metrics.get(SIM_PPC)
-    if me and mp and SIM_EARLIER in results and SIM_PPC in results:
-        re_, rp = results[SIM_EARLIER], results[SIM_PPC]
-        first = re_.time <= 1e-3 + 1e-12
-        peak = max(float(np.abs(a.tau_cmd[first]).max()) for a in re_.agents)
-        C.append(
-            Claim(
-                "Earlier PPC: torques peak above 150 N m in the first millisecond",
-                f"peak |tau_cmd| over t in [0, 1 ms] = {peak:.4g} N m",
-                peak > 150.0,
-                "",
-            )
-        )
-        t_end = min(re_.time[-1], rp.time[-1])
+    if not (me and mp and SIM_EARLIER in results and SIM_PPC in results):
+        return []
+    re_, rp = results[SIM_EARLIER], results[SIM_PPC]
+    first = re_.time <= 1e-3 + 1e-12
+    peak = max(float(np.abs(a.tau_cmd[first]).max()) for a in re_.agents)
+    t_end = min(re_.time[-1], rp.time[-1])
+    a_e, a_p = _integral_abs_pose_error(re_, t_end), _integral_abs_pose_error(rp, t_end)
+    return [
+        Claim(
+            "Earlier PPC: torques peak above 150 N m in the first millisecond",
+            f"peak |tau_cmd| over t in [0, 1 ms] = {peak:.4g} N m",
+            peak > 150.0,
+            "",
+        ),
+        Claim(
+            "Earlier PPC: better transient (smaller pose error)",
+            f"integral of ||e_s|| over [0, {t_end:.3g}] s: earlier {a_e:.4g}, this paper's {a_p:.4g}" + _stop_text(me),
+            a_e < a_p,
+            "compared over the time both runs lasted",
+        ),
+    ]
 
-        def iae(r):
-            sel = r.time <= t_end
-            e = np.abs(r.agents[0].controller["e_s"][sel])
-            return float(np.sum(np.linalg.norm(e, axis=1)[:-1] * np.diff(r.time[sel])))
 
-        a_e, a_p = iae(re_), iae(rp)
-        C.append(
-            Claim(
-                "Earlier PPC: better transient (smaller pose error)",
-                f"integral of ||e_s|| over [0, {t_end:.3g}] s: earlier {a_e:.4g}, this paper's {a_p:.4g}"
-                + _stop_text(me),
-                a_e < a_p,
-                "compared over the time both runs lasted",
-            )
-        )
+def _pitch_claim(metrics: dict[str, dict]) -> Claim:
+    """PPC refuses a pi/6 pitch amplitude (a check, no run); the adaptive law runs it."""
     refused, msg = _pitch_ill_posed()
     m = metrics.get(SIM_ADAPTIVE)
     adaptive_ok = bool(m and m["status"] == "completed")
-    C.append(
-        Claim(
-            "PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not",
-            f"PPC with pitch amplitude pi/6: {'refused' if refused else 'accepted'} ({msg}); adaptive with "
-            f"pi/6: {m['status'] if m else 'not run'}",
-            refused and adaptive_ok,
-            "",
-        )
+    return Claim(
+        "PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not",
+        f"PPC with pitch amplitude pi/6: {'refused' if refused else 'accepted'} ({msg}); adaptive with "
+        f"pi/6: {m['status'] if m else 'not run'}",
+        refused and adaptive_ok,
+        "",
     )
-    for name, label in ((EXP_ADAPTIVE, "adaptive"), (EXP_PPC, "PPC")):
-        m = metrics.get(name)
-        if not m or "max_position_error_m" not in m:
-            continue
-        within = m["torque_ratio_max"] <= 1.0
-        if label == "PPC":
-            inside = (
-                m["status"] == "completed"
-                and (m["funnel_ratio_max"] or 2) < 1
-                and (m["velocity_funnel_ratio_max"] or 2) < 1
-            )
-            C.append(
-                Claim(
-                    "Experiment (PPC): errors inside the funnels, torques within the motor limits",
-                    f"max |e|/rho pose {m['funnel_ratio_max']:.3g}, velocity {m['velocity_funnel_ratio_max']:.3g}; "
-                    f"max |tau_cmd|/limit {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s" + _stop_text(m),
-                    inside and within,
-                    "our planar model of the WidowX arms, 120 Hz control",
-                )
-            )
-        else:
-            C.append(
-                Claim(
-                    "Experiment (adaptive): errors converge, torques within the motor limits",
-                    f"max / last-10% position error {m['max_position_error_m']:.3g} / "
-                    f"{_g(m['steady_position_error_m'])} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}"
-                    + _stop_text(m),
-                    within
-                    and m["status"] == "completed"
-                    and m["steady_position_error_m"] <= 0.5 * m["max_position_error_m"],
-                    "our planar model of the WidowX arms, 120 Hz control",
-                )
-            )
-    if SIM_PPC in results:
-        from ..models.grasp import LoadDistribution
 
-        scn, _ = load_scenario(SIM_PPC)
-        r = results[SIM_PPC]
-        d = scn.distribution
-        n = len(r.agents)  # the run's own distribution: ones where the scenario leaves m*, J* open (app.build)
-        dist = LoadDistribution.create(d.m_star or [1.0] * n, d.J_star or [1.0] * n, _grasp_offsets(r), d.method)
-        cd, cu = _commanded_internal(r, dist)
-        mm = metrics[SIM_PPC]
-        C.append(
-            Claim(
-                "The load distribution creates no internal forces",
-                f"internal part of the distribution, relative: {cd:.2g}; of the PPC's commands: {cu:.2g} (each "
-                f"agent's own state estimate, equal to round-off); measured grasp wrenches: internal rms "
-                f"{mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)",
-                # G^T J_M = I makes (I - G_M^+ G^T) J_M vanish; cond(G) ~ 1 here, so 1e-12 is
-                # ~1e4 ulp of round-off in forming G_M^+ and the product.
-                cd < 1e-12,
-                "criterion: (I - G_M^+ G^T) J_M = 0 along the run (no common object wrench makes an internal one)",
-            )
+
+def _experiment_adaptive_claim(m: dict) -> Claim:
+    within = m["torque_ratio_max"] <= 1.0
+    return Claim(
+        "Experiment (adaptive): errors converge, torques within the motor limits",
+        f"max / last-10% position error {m['max_position_error_m']:.3g} / "
+        f"{_g(m['steady_position_error_m'])} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}" + _stop_text(m),
+        within and m["status"] == "completed" and m["steady_position_error_m"] <= 0.5 * m["max_position_error_m"],
+        "our planar model of the WidowX arms, 120 Hz control",
+    )
+
+
+def _experiment_ppc_claim(m: dict) -> Claim:
+    within = m["torque_ratio_max"] <= 1.0
+    return Claim(
+        "Experiment (PPC): errors inside the funnels, torques within the motor limits",
+        f"max |e|/rho pose {m['funnel_ratio_max']:.3g}, velocity {m['velocity_funnel_ratio_max']:.3g}; "
+        f"max |tau_cmd|/limit {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s" + _stop_text(m),
+        _inside_funnels(m) and within,
+        "our planar model of the WidowX arms, 120 Hz control",
+    )
+
+
+def _experiment_claims(metrics: dict[str, dict]) -> list[Claim]:
+    """The experiments' claims (the WidowX layouts), adaptive first, each when it ran."""
+    out = []
+    m_adaptive, m_ppc = metrics.get(EXP_ADAPTIVE), metrics.get(EXP_PPC)
+    if _has_errors(m_adaptive):
+        out.append(_experiment_adaptive_claim(m_adaptive))
+    if _has_errors(m_ppc):
+        out.append(_experiment_ppc_claim(m_ppc))
+    return out
+
+
+def _internal_forces_claims(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list[Claim]:
+    """The load distribution's claim, on the simulated PPC's run (when it ran)."""
+    from ..models.grasp import LoadDistribution
+
+    if SIM_PPC not in results:
+        return []
+    scn, _ = load_scenario(SIM_PPC)
+    r = results[SIM_PPC]
+    d = scn.distribution
+    n = len(r.agents)  # the run's own distribution: ones where the scenario leaves m*, J* open (app.build)
+    dist = LoadDistribution.create(d.m_star or [1.0] * n, d.J_star or [1.0] * n, _grasp_offsets(r), d.method)
+    cd, cu = _commanded_internal(r, dist)
+    mm = metrics[SIM_PPC]
+    return [
+        Claim(
+            "The load distribution creates no internal forces",
+            f"internal part of the distribution, relative: {cd:.2g}; of the PPC's commands: {cu:.2g} (each "
+            f"agent's own state estimate, equal to round-off); measured grasp wrenches: internal rms "
+            f"{mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)",
+            # G^T J_M = I makes (I - G_M^+ G^T) J_M vanish; cond(G) ~ 1 here, so 1e-12 is
+            # ~1e4 ulp of round-off in forming G_M^+ and the product.
+            cd < 1e-12,
+            "criterion: (I - G_M^+ G^T) J_M = 0 along the run (no common object wrench makes an internal one)",
         )
-    return C
+    ]
+
+
+def _evaluate(results: dict[str, SimulationResult], metrics: dict[str, dict]) -> list:
+    """Every claim, in the table's order: each family's claims when its scenarios ran."""
+    return [
+        *_adaptive_claims(results, metrics),
+        *_sim_ppc_claims(results, metrics),
+        *_earlier_ppc_claims(results, metrics),
+        _pitch_claim(metrics),
+        *_experiment_claims(metrics),
+        *_internal_forces_claims(results, metrics),
+    ]
