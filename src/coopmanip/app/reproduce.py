@@ -12,7 +12,7 @@ import signal
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..io.outputs import BadInput, commit_output, discard_output, prepare_output
@@ -68,6 +68,161 @@ class ReproduceSummary:
     rate_study: RateStudy | None = None
 
 
+@dataclass
+class _PoolRuns:
+    """What the process pool returned: per scenario its metrics and wall time (s), in the order
+    the runs finished, and the control-rate study's runs and prediction (None when not run)."""
+
+    metrics: dict[str, dict] = field(default_factory=dict)
+    walls: dict[str, float] = field(default_factory=dict)
+    rate_runs: list[RateRun] = field(default_factory=list)
+    prediction: RatePrediction | None = None
+
+
+#: The report's section of the control-rate study's figure.
+_RATE_STUDY_SECTION = "control-rate study: paper-sim-ppc sampled at several rates and in continuous time"
+
+
+def _submit_runs(
+    ex: ProcessPoolExecutor, staging: Path, names: Sequence[str], duration_scale: float, rates: Sequence[float]
+) -> dict[Future, str]:
+    """Every run of the reproduction, each future tagged ``"rate"``, ``"prediction"`` or ``"scenario"``."""
+    # The slowest first (the highest rate runs the whole duration), so the pool ends together.
+    futs: dict[Future, str] = {
+        ex.submit(simulate_at_rate, f, str(staging / "rate-study" / f"{f:g}hz"), None, duration_scale): "rate"
+        for f in sorted(rates, reverse=True)
+    }
+    if rates:
+        # Samples along the trajectory as for the full run (0.2 s apart), at least 20.
+        n_samples = max(20, min(200, round(200 * duration_scale)))
+        futs[ex.submit(predict_exits, tuple(rates), None, duration_scale, n_samples)] = "prediction"
+    futs.update({ex.submit(_run_one, n, str(staging / n), duration_scale): "scenario" for n in names})
+    return futs
+
+
+def _collect_runs(futs: dict[Future, str], on_done: Callable[[RunOutcome, float], None] | None) -> _PoolRuns:
+    """The runs' results as they finish; ``on_done`` is called per scenario."""
+    runs = _PoolRuns()
+    for f in as_completed(futs):
+        if futs[f] == "rate":
+            runs.rate_runs.append(f.result())
+            continue
+        if futs[f] == "prediction":
+            runs.prediction = f.result()
+            continue
+        outcome, wall = f.result()
+        runs.metrics[outcome.scenario], runs.walls[outcome.scenario] = outcome.metrics, wall
+        if on_done is not None:
+            on_done(outcome, wall)
+    return runs
+
+
+def _run_all(
+    staging: Path,
+    names: Sequence[str],
+    jobs: int,
+    duration_scale: float,
+    rates: Sequence[float],
+    on_done: Callable[[RunOutcome, float], None] | None,
+) -> _PoolRuns:
+    """The scenarios and the control-rate study's runs in ``jobs`` processes, into ``staging``."""
+    ex = ProcessPoolExecutor(max_workers=jobs)
+    try:
+        return _collect_runs(_submit_runs(ex, staging, names, duration_scale, rates), on_done)
+    except BaseException:
+        _stop_workers(ex)  # e.g. Ctrl-C, or SIGTERM to this process only
+        raise
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _pngs(files: Sequence) -> list[Path]:
+    return [Path(f) for f in files if str(f).endswith(".png")]
+
+
+def _draw_figures(staging: Path, names: Sequence[str], results: dict[str, SimulationResult]) -> dict[str, list[Path]]:
+    """Report section -> PNGs: each scenario's own, then PPC against the earlier PPC (drawn here)."""
+    figures: dict[str, list[Path]] = {}
+    for n in names:
+        figures[n] = sorted((staging / n / "figures").glob("*.png"))
+    if SIM_PPC in results:
+        comp = staging / "figures"
+        files = ppc_figures(results[SIM_PPC], comp, "ppc_vs_earlier", earlier=results.get(SIM_EARLIER))
+        if SIM_EARLIER in results:
+            files += earlier_torque_figure(results[SIM_EARLIER], comp, "earlier_tau_first_ms", t_max=1e-3)
+        figures["comparison: PPC and the earlier PPC"] = _pngs(files)
+    return figures
+
+
+def _assemble_rate_study(
+    rate_runs: list[RateRun], prediction: RatePrediction, results: dict[str, SimulationResult]
+) -> RateStudy:
+    """The study from its runs and prediction, with paper-sim-ppc's run as its continuous-time
+    row when that run was continuous."""
+    cont = continuous_run(results[SIM_PPC]) if results.get(SIM_PPC) is not None else None
+    if cont is not None and results[SIM_PPC].attrs.get("control") != "continuous":
+        cont = None
+    return assemble_study(rate_runs, prediction, cont)
+
+
+def _write_rate_study(staging: Path, study: RateStudy) -> list[Path]:
+    """``rate-study/rate_study.json`` and the study's figure; returns the figure's PNGs."""
+    (staging / "rate-study").mkdir(parents=True, exist_ok=True)
+    (staging / "rate-study" / "rate_study.json").write_text(json.dumps(study.to_dict(), indent=2) + "\n")
+    return _pngs(rate_study_figure(study.to_dict(), staging / "figures"))
+
+
+def _rate_study_title(study: RateStudy) -> str:
+    return (
+        f"Control-rate study ({study.scenario}, {study.duration_s:.3g} s; predicted: T lambda_max(M~^-1 K) "
+        f"reaches 2; minimum rate {study.min_control_rate_hz / 1e3:.3g} kHz)"
+    )
+
+
+def _metrics_row(name: str, m: dict, wall: float) -> dict[str, str]:
+    """One scenario's row of the report's metrics table (wall time in s)."""
+    return {
+        "scenario": name,
+        "controller": m["controller"],
+        "status": m["status"],
+        "simulated s": f"{m['sim_time_s']:.3g}",
+        "wall s": f"{wall:.1f}",
+        "max pos err m": f"{m.get('max_position_error_m', float('nan')):.3g}",
+        "steady pos err m": "-" if m.get("steady_position_error_m") is None else f"{m['steady_position_error_m']:.3g}",
+        "max orient err rad": f"{m.get('max_orientation_error_rad', float('nan')):.3g}",
+        "funnel ratio": "-" if m.get("funnel_ratio_max") is None else f"{m['funnel_ratio_max']:.3g}",
+        "velocity funnel ratio": "-"
+        if m.get("velocity_funnel_ratio_max") is None
+        else f"{m['velocity_funnel_ratio_max']:.3g}",
+        "torque ratio": f"{m.get('torque_ratio_max', float('nan')):.3g}",
+    }
+
+
+def _report_notes(names: Sequence[str], wall_s: float, jobs: int, duration_scale: float) -> list[str]:
+    """The scenarios' deviations from the paper, then the total wall time (s)."""
+    notes = [f"{n}: {d}" for n in names for d in load_scenario(n)[0].deviations]
+    notes.append(
+        f"total wall time {wall_s:.0f} s with {jobs} processes"
+        + (f"; durations scaled by {duration_scale}" if duration_scale != 1.0 else "")
+    )
+    return notes
+
+
+def _write_claims_json(path: Path, claims: list) -> None:
+    rows = [
+        {
+            "claim": c.claim,
+            "measured": c.measured,
+            "control_model": c.control_model,
+            "holds": c.holds,
+            "note": c.note,
+            "figures": [Path(p).name for p in c.figures],
+        }
+        for c in claims
+    ]
+    path.write_text(json.dumps(rows, indent=2) + "\n")
+
+
 def reproduce(
     out: Path,
     jobs: int = 2,
@@ -94,109 +249,19 @@ def reproduce(
     t0 = time.perf_counter()
     try:
         names = builtin_scenarios()
-        metrics, walls = {}, {}
-        rate_runs: list[RateRun] = []
-        prediction: RatePrediction | None = None
-        ex = ProcessPoolExecutor(max_workers=jobs)
-        try:
-            # The slowest first (the highest rate runs the whole duration), so the pool ends together.
-            futs: dict[Future, str] = {
-                ex.submit(simulate_at_rate, f, str(staging / "rate-study" / f"{f:g}hz"), None, duration_scale): "rate"
-                for f in sorted(rates, reverse=True)
-            }
-            if rates:
-                # Samples along the trajectory as for the full run (0.2 s apart), at least 20.
-                n_samples = max(20, min(200, round(200 * duration_scale)))
-                futs[ex.submit(predict_exits, tuple(rates), None, duration_scale, n_samples)] = "prediction"
-            futs.update({ex.submit(_run_one, n, str(staging / n), duration_scale): "scenario" for n in names})
-            for f in as_completed(futs):
-                if futs[f] == "rate":
-                    rate_runs.append(f.result())
-                    continue
-                if futs[f] == "prediction":
-                    prediction = f.result()
-                    continue
-                outcome, wall = f.result()
-                metrics[outcome.scenario], walls[outcome.scenario] = outcome.metrics, wall
-                if on_done is not None:
-                    on_done(outcome, wall)
-        except BaseException:
-            _stop_workers(ex)  # e.g. Ctrl-C, or SIGTERM to this process only
-            raise
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+        runs = _run_all(staging, names, jobs, duration_scale, rates, on_done)
         results = {n: SimulationResult.load(staging / n / "results.h5") for n in names}
-        figures: dict[str, list[Path]] = {}
-        for n in names:
-            figures[n] = sorted((staging / n / "figures").glob("*.png"))
-        if SIM_PPC in results:
-            comp = staging / "figures"
-            files = ppc_figures(results[SIM_PPC], comp, "ppc_vs_earlier", earlier=results.get(SIM_EARLIER))
-            if SIM_EARLIER in results:
-                files += earlier_torque_figure(results[SIM_EARLIER], comp, "earlier_tau_first_ms", t_max=1e-3)
-            figures["comparison: PPC and the earlier PPC"] = [Path(f) for f in files if str(f).endswith(".png")]
+        figures = _draw_figures(staging, names, results)
         study = None
         tables = {}
-        if prediction is not None:
-            cont = continuous_run(results[SIM_PPC]) if results.get(SIM_PPC) is not None else None
-            if cont is not None and results[SIM_PPC].attrs.get("control") != "continuous":
-                cont = None
-            study = assemble_study(rate_runs, prediction, cont)
-            (staging / "rate-study").mkdir(parents=True, exist_ok=True)
-            (staging / "rate-study" / "rate_study.json").write_text(json.dumps(study.to_dict(), indent=2) + "\n")
-            files = rate_study_figure(study.to_dict(), staging / "figures")
-            figures["control-rate study: paper-sim-ppc sampled at several rates and in continuous time"] = [
-                Path(f) for f in files if str(f).endswith(".png")
-            ]
-            tables[
-                f"Control-rate study ({study.scenario}, {study.duration_s:.3g} s; predicted: T lambda_max(M~^-1 K) "
-                f"reaches 2; minimum rate {study.min_control_rate_hz / 1e3:.3g} kHz)"
-            ] = study.table()
-        claims = evaluate_claims(results, metrics, figures)
-        rows = []
-        for n in names:
-            m = metrics[n]
-            rows.append(
-                {
-                    "scenario": n,
-                    "controller": m["controller"],
-                    "status": m["status"],
-                    "simulated s": f"{m['sim_time_s']:.3g}",
-                    "wall s": f"{walls[n]:.1f}",
-                    "max pos err m": f"{m.get('max_position_error_m', float('nan')):.3g}",
-                    "steady pos err m": "-"
-                    if m.get("steady_position_error_m") is None
-                    else f"{m['steady_position_error_m']:.3g}",
-                    "max orient err rad": f"{m.get('max_orientation_error_rad', float('nan')):.3g}",
-                    "funnel ratio": "-" if m.get("funnel_ratio_max") is None else f"{m['funnel_ratio_max']:.3g}",
-                    "velocity funnel ratio": "-"
-                    if m.get("velocity_funnel_ratio_max") is None
-                    else f"{m['velocity_funnel_ratio_max']:.3g}",
-                    "torque ratio": f"{m.get('torque_ratio_max', float('nan')):.3g}",
-                }
-            )
-        notes = [f"{n}: {d}" for n in names for d in load_scenario(n)[0].deviations]
-        notes.append(
-            f"total wall time {time.perf_counter() - t0:.0f} s with {jobs} processes"
-            + (f"; durations scaled by {duration_scale}" if duration_scale != 1.0 else "")
-        )
-        (staging / "claims.json").write_text(
-            json.dumps(
-                [
-                    {
-                        "claim": c.claim,
-                        "measured": c.measured,
-                        "control_model": c.control_model,
-                        "holds": c.holds,
-                        "note": c.note,
-                        "figures": [Path(p).name for p in c.figures],
-                    }
-                    for c in claims
-                ],
-                indent=2,
-            )
-            + "\n"
-        )
+        if runs.prediction is not None:
+            study = _assemble_rate_study(runs.rate_runs, runs.prediction, results)
+            figures[_RATE_STUDY_SECTION] = _write_rate_study(staging, study)
+            tables[_rate_study_title(study)] = study.table()
+        claims = evaluate_claims(results, runs.metrics, figures)
+        rows = [_metrics_row(n, runs.metrics[n], runs.walls[n]) for n in names]
+        notes = _report_notes(names, time.perf_counter() - t0, jobs, duration_scale)
+        _write_claims_json(staging / "claims.json", claims)
         write_report(
             staging / "report.html",
             "coopmanip: reproduction of Verginis, Mastellaro, Dimarogonas",
@@ -212,4 +277,4 @@ def reproduce(
     except BaseException:
         discard_output(st)
         raise
-    return ReproduceSummary(Path(out) / "report.html", claims, metrics, study)
+    return ReproduceSummary(Path(out) / "report.html", claims, runs.metrics, study)
