@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +22,7 @@ from ..io.outputs import BadInput, commit_output, discard_output, prepare_output
 from ..io.results import Event, SimulationResult
 from ..sim.runner import simulate
 from ..viz import scenario_figures
-from .build import build_run
+from .build import RunSetup, build_run
 from .check import CheckReport, check_run
 from .metrics import compute_metrics
 from .scenario import Scenario, load_scenario
@@ -64,6 +64,81 @@ def with_duration(scn: Scenario, duration: float | None) -> Scenario:
     return scn.model_copy(update={"simulation": scn.simulation.model_copy(update={"duration": float(duration)})})
 
 
+@dataclass(frozen=True)
+class _CheckedSetup:
+    """A built run that passed the feasibility check: the set-up, the check's report, and the
+    build's and the check's warnings (already logged)."""
+
+    setup: RunSetup
+    report: CheckReport
+    warnings: list[str]
+
+
+def _log_stale_staging(stale: Sequence[Path], overwrite: bool) -> None:
+    for p in stale:
+        if overwrite:
+            log.info("removed %s, the staging folder of a killed run", p)
+        else:
+            log.warning("%s is the staging folder of a killed run; `coopmanip clean` removes it", p)
+
+
+def _build_and_check(scn: Scenario, text: str, check: bool) -> _CheckedSetup:
+    """Build ``scn`` and check it (unless not ``check``); the first problem is a :class:`BadInput`."""
+    rs = build_run(scn, text)
+    rep = check_run(rs) if check else CheckReport()
+    if not rep.ok:
+        raise BadInput(rep.problems[0])
+    warnings = rs.warnings + rep.warnings
+    for w in warnings:
+        log.warning(w)
+    return _CheckedSetup(rs, rep, warnings)
+
+
+def _simulate(scn: Scenario, rs: RunSetup, text: str, progress: Callable[[float], None] | None) -> SimulationResult:
+    log.info("simulating %s for %g s", scn.name, scn.simulation.duration)
+    return simulate(
+        rs.plant,
+        rs.controllers,
+        rs.q0,
+        rs.v0,
+        rs.config,
+        rs.disturbances,
+        rs.trajectory,
+        rs.distribution,
+        text,
+        progress,
+    )
+
+
+def _write_metrics(folder: Path, res: SimulationResult, scn: Scenario, rep: CheckReport) -> dict:
+    """``metrics.json`` of the run, with the check's sampled-data analysis when it made one."""
+    metrics = compute_metrics(res, scn.name, scn.controller.kind)
+    if rep.sampled_data is not None:
+        metrics["sampled_data"] = rep.sampled_data.to_dict()
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def _draw_run(folder: Path, res: SimulationResult, scn: Scenario, rs: RunSetup, figures: bool, view3d: bool) -> None:
+    """``figures/`` and ``view3d.html`` as asked; an interrupted run gets neither (results.h5 and
+    metrics.json only)."""
+    if res.status == "interrupted":
+        return
+    if figures:
+        scenario_figures(
+            res,
+            folder / "figures",
+            name=scn.name,
+            family=scn.outputs.figures,
+            controller=scn.controller.kind,
+            true_params=rs.true_params,
+        )
+    if view3d:
+        from ..viz.view3d import write_view3d
+
+        write_view3d(folder / "view3d.html", rs.plant, res, title=scn.name)
+
+
 def run(
     scenario: Scenario | str,
     out: str | Path,
@@ -97,50 +172,13 @@ def run(
     scn = with_duration(scenario, duration)
     out = Path(out)
     staging = prepare_output(out, overwrite=overwrite)
-    for p in staging.stale:
-        if overwrite:
-            log.info("removed %s, the staging folder of a killed run", p)
-        else:
-            log.warning("%s is the staging folder of a killed run; `coopmanip clean` removes it", p)
+    _log_stale_staging(staging.stale, overwrite)
     try:
-        rs = build_run(scn, text)
-        rep = check_run(rs) if check else CheckReport()
-        if not rep.ok:
-            raise BadInput(rep.problems[0])
-        warnings = rs.warnings + rep.warnings
-        for w in warnings:
-            log.warning(w)
-        log.info("simulating %s for %g s", scn.name, scn.simulation.duration)
-        res = simulate(
-            rs.plant,
-            rs.controllers,
-            rs.q0,
-            rs.v0,
-            rs.config,
-            rs.disturbances,
-            rs.trajectory,
-            rs.distribution,
-            text,
-            progress,
-        )
+        checked = _build_and_check(scn, text, check)
+        res = _simulate(scn, checked.setup, text, progress)
         res.save(staging.path / "results.h5")
-        metrics = compute_metrics(res, scn.name, scn.controller.kind)
-        if rep.sampled_data is not None:
-            metrics["sampled_data"] = rep.sampled_data.to_dict()
-        (staging.path / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        if figures and res.status != "interrupted":
-            scenario_figures(
-                res,
-                staging.path / "figures",
-                name=scn.name,
-                family=scn.outputs.figures,
-                controller=scn.controller.kind,
-                true_params=rs.true_params,
-            )
-        if view3d and res.status != "interrupted":
-            from ..viz.view3d import write_view3d
-
-            write_view3d(staging.path / "view3d.html", rs.plant, res, title=scn.name)
+        metrics = _write_metrics(staging.path, res, scn, checked.report)
+        _draw_run(staging.path, res, scn, checked.setup, figures, view3d)
         commit_output(staging)
     except BaseException:
         discard_output(staging)
@@ -152,7 +190,7 @@ def run(
         out,
         res.status,
         metrics,
-        warnings,
+        checked.warnings,
         stops,
         res if keep_result else None,
         float(scn.simulation.duration),
