@@ -202,22 +202,8 @@ def _set_inertia(body, I: pin.Inertia) -> None:
     body.fullinertia = np.array([Ic[0, 0], Ic[1, 1], Ic[2, 2], Ic[0, 1], Ic[0, 2], Ic[1, 2]])
 
 
-def build_mujoco(
-    plant: PlantModel, timestep: float = 1e-3, viscous_friction: bool = False, visual: bool = False
-) -> MujocoScene:
-    """Build the MuJoCo model of ``plant`` (time step in s).
-
-    No collision geometry, no joint limits: the scene holds exactly what the
-    Pinocchio plant's dynamics hold (rigid bodies, rotor armature, gravity,
-    grasp welds). ``visual``: also the arms' URDF visual shapes and the object
-    as a box of its size (:func:`_add_visuals`), for rendering and export only:
-    non-colliding and without mass (inertias stay the explicit ones), so the
-    dynamics are those of the scene without them. Joint friction (:class:`~coopmanip.sim.plant.ArmTruth`):
-    viscous friction becomes MuJoCo joint damping when ``viscous_friction``
-    is true and is refused otherwise; Coulomb and static (stick-slip) friction
-    are always refused (no MuJoCo counterpart), rather than silently simulated
-    without them.
-    """
+def _check_supported(plant: PlantModel, timestep: float, viscous_friction: bool) -> None:
+    """Refuse what the MuJoCo scene cannot model as the plant does (see :func:`build_mujoco`)."""
     if timestep <= 0:
         raise ValueError("build_mujoco: timestep must be positive")
     if np.any(plant.coulomb != 0) or plant.static_friction is not None:
@@ -230,7 +216,11 @@ def build_mujoco(
             "build_mujoco: the plant has viscous joint friction; pass viscous_friction=True to model it as "
             "MuJoCo joint damping, or build the plant without it"
         )
-    m = plant.model
+
+
+def _new_spec(gravity: np.ndarray, timestep: float) -> mujoco.MjSpec:
+    """An empty spec with the scene's compiler flags and options (gravity m/s^2, world axes;
+    time step s): RK4, dense Newton solver, contacts off."""
     spec = mujoco.MjSpec()
     spec.modelname = "coopmanip_plant"
     # Inertias come only from the explicit values below, never from (visual) geoms.
@@ -240,7 +230,7 @@ def build_mujoco(
     spec.compiler.alignfree = False
     opt = spec.option
     opt.timestep = float(timestep)
-    opt.gravity = np.array(m.gravity.linear, dtype=float)
+    opt.gravity = np.array(gravity, dtype=float)
     opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     # Equality-only problems are quadratic: Newton converges in one step; the
@@ -249,43 +239,61 @@ def build_mujoco(
     opt.iterations = 50
     opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
     opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return spec
 
+
+def _add_object_joint(body, jm, X: pin.SE3, parent: int, name: str) -> None:
+    """The object's free joint on its body (the object must hang from the universe at identity)."""
+    if jm.shortname() != "JointModelFreeFlyer" or parent != 0 or not X.isIdentity():
+        raise ValueError("build_mujoco: the object must be a free-flyer child of the universe at identity")
+    fj = body.add_freejoint(name=name)
+    fj.align = mujoco.mjtAlignFree.mjALIGNFREE_FALSE
+
+
+def _add_hinge(body, jm, plant: PlantModel, name: str) -> None:
+    """An arm's revolute joint as a MuJoCo hinge with its rotor armature (kg m^2) and viscous
+    friction as damping (N m s/rad); no limits, no dry friction."""
+    if jm.nq != 1 or jm.nv != 1:
+        raise ValueError(f"build_mujoco: joint {name} ({jm.shortname()}) is not a 1-dof revolute joint")
+    body.add_joint(
+        name=name,
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=_hinge_axis(jm),
+        pos=np.zeros(3),  # Pinocchio's joint frame is the body frame
+        armature=float(plant.model.armature[jm.idx_v]),
+        # plant.viscous is indexed like the plant's arm velocities (zero unless allowed above).
+        damping=float(plant.viscous[jm.idx_v]),
+        frictionloss=0.0,
+        limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+    )
+
+
+def _add_bodies(spec: mujoco.MjSpec, plant: PlantModel) -> dict:
+    """One MuJoCo body per Pinocchio joint, placed like the joint in its parent joint's frame,
+    with that joint's inertia and hinge (the object's: its free joint). Returns Pinocchio joint
+    id -> MuJoCo body (``0``: the world body)."""
+    m = plant.model
     bodies = {0: spec.worldbody}
-    joint_names: dict[int, str] = {}
     for j in range(1, m.njoints):
-        parent = bodies[int(m.parents[j])]
+        parent = int(m.parents[j])
         X = m.jointPlacements[j]
         name = m.names[j]
-        b = parent.add_body(name=name, pos=np.array(X.translation, dtype=float), quat=_quat_wxyz(X.rotation))
+        b = bodies[parent].add_body(name=name, pos=np.array(X.translation, dtype=float), quat=_quat_wxyz(X.rotation))
         _set_inertia(b, m.inertias[j])
-        jm = m.joints[j]
         if j == plant.object_joint:
-            if jm.shortname() != "JointModelFreeFlyer" or int(m.parents[j]) != 0 or not X.isIdentity():
-                raise ValueError("build_mujoco: the object must be a free-flyer child of the universe at identity")
-            fj = b.add_freejoint(name=name)
-            fj.align = mujoco.mjtAlignFree.mjALIGNFREE_FALSE
+            _add_object_joint(b, m.joints[j], X, parent, name)
         else:
-            if jm.nq != 1 or jm.nv != 1:
-                raise ValueError(f"build_mujoco: joint {name} ({jm.shortname()}) is not a 1-dof revolute joint")
-            axis = _hinge_axis(jm)
-            b.add_joint(
-                name=name,
-                type=mujoco.mjtJoint.mjJNT_HINGE,
-                axis=axis,
-                pos=np.zeros(3),  # Pinocchio's joint frame is the body frame
-                armature=float(m.armature[jm.idx_v]),
-                # plant.viscous is indexed like the plant's arm velocities (zero unless allowed above).
-                damping=float(plant.viscous[jm.idx_v]),
-                frictionloss=0.0,
-                limited=mujoco.mjtLimited.mjLIMITED_FALSE,
-            )
-        joint_names[j] = name
+            _add_hinge(b, m.joints[j], plant, name)
         bodies[j] = b
+    return bodies
 
-    # Grasp welds between two sites: site-based welds align the two site frames
-    # whatever the default configuration (eq_data is then unused except for
-    # torquescale): the weld holds oMi[joint1] * joint1_placement == oMi[joint2] *
-    # joint2_placement, exactly the Pinocchio constraint.
+
+def _add_grasp_welds(spec: mujoco.MjSpec, plant: PlantModel, bodies: dict, timestep: float) -> None:
+    """One weld per grasp, ``grasp<i>``, between the sites ``grasp<i>_ee`` and ``grasp<i>_obj``
+    placed like the constraint's two joint placements."""
+    # Site-based welds align the two site frames whatever the default configuration
+    # (eq_data is then unused except for torquescale): the weld holds oMi[joint1] *
+    # joint1_placement == oMi[joint2] * joint2_placement, exactly the Pinocchio constraint.
     solref = weld_solref(timestep)
     for i, cm in enumerate(plant.constraints):
         X1, X2 = cm.joint1_placement, cm.joint2_placement
@@ -308,13 +316,15 @@ def build_mujoco(
         e.solref = np.array(solref)
         e.solimp = np.array(WELD_SOLIMP)
 
-    if visual:
-        _add_visuals(spec, plant, bodies)
-    model = spec.compile()
 
+def _compiled_scene(model: mujoco.MjModel, spec: mujoco.MjSpec, plant: PlantModel, visual: bool) -> MujocoScene:
+    """The compiled model with the maps between the plant's and MuJoCo's state layouts (by the
+    joints' and welds' names)."""
+    m = plant.model
     plant_q, plant_v, mj_q, mj_v = [], [], [], []
     body_of_joint = np.zeros(m.njoints, dtype=int)
-    for j, name in joint_names.items():
+    for j in range(1, m.njoints):
+        name = m.names[j]
         body_of_joint[j] = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
         if j == plant.object_joint:
             continue
@@ -323,7 +333,7 @@ def build_mujoco(
         plant_v.append(m.joints[j].idx_v)
         mj_q.append(model.jnt_qposadr[jid])
         mj_v.append(model.jnt_dofadr[jid])
-    ojid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint_names[plant.object_joint])
+    ojid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, m.names[plant.object_joint])
     welds = np.array(
         [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp{i}") for i in range(len(plant.constraints))],
         dtype=int,
@@ -350,6 +360,31 @@ def build_mujoco(
         spec=spec,
         object_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_visual") if visual else -1,
     )
+
+
+def build_mujoco(
+    plant: PlantModel, timestep: float = 1e-3, viscous_friction: bool = False, visual: bool = False
+) -> MujocoScene:
+    """Build the MuJoCo model of ``plant`` (time step in s).
+
+    No collision geometry, no joint limits: the scene holds exactly what the
+    Pinocchio plant's dynamics hold (rigid bodies, rotor armature, gravity,
+    grasp welds). ``visual``: also the arms' URDF visual shapes and the object
+    as a box of its size (:func:`_add_visuals`), for rendering and export only:
+    non-colliding and without mass (inertias stay the explicit ones), so the
+    dynamics are those of the scene without them. Joint friction (:class:`~coopmanip.sim.plant.ArmTruth`):
+    viscous friction becomes MuJoCo joint damping when ``viscous_friction``
+    is true and is refused otherwise; Coulomb and static (stick-slip) friction
+    are always refused (no MuJoCo counterpart), rather than silently simulated
+    without them.
+    """
+    _check_supported(plant, timestep, viscous_friction)
+    spec = _new_spec(plant.model.gravity.linear, timestep)
+    bodies = _add_bodies(spec, plant)
+    _add_grasp_welds(spec, plant, bodies, timestep)
+    if visual:
+        _add_visuals(spec, plant, bodies)
+    return _compiled_scene(spec.compile(), spec, plant, visual)
 
 
 #: MuJoCo geom group of the visual shapes (MuJoCo Menagerie's habit: 2 visual, 3 collision).
