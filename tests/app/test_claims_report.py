@@ -98,3 +98,21 @@ def test_claims_table_has_every_column_and_a_link_per_figure(tmp_path, monkeypat
     assert "<h2>Control-rate study</h2>" in html
     assert "<th>rate Hz</th><th>predicted exit s</th><th>simulated exit s</th>" in html
     assert "<td>1000</td><td>3.750</td><td>3.920</td>" in html
+
+
+def test_ppc_claims_of_a_run_without_funnel_ratios_say_so_and_do_not_hold():
+    """A null funnel ratio (a run that measured none) reads "n/a" and counts as outside."""
+    from coopmanip.app.claims import _experiment_ppc_claim, _ppc_claims
+
+    m = {
+        "status": "completed",
+        "funnel_ratio_max": None,
+        "velocity_funnel_ratio_max": 0.5,
+        "sim_time_s": 2.0,
+        "torque_ratio_max": 0.5,
+        "events": [],
+    }
+    funnels = _ppc_claims(m, " (simulation)", "continuous")[0]
+    assert funnels.holds is False and "pose n/a, velocity 0.5 " in funnels.measured
+    exp = _experiment_ppc_claim(m)
+    assert exp.holds is False and "pose n/a" in exp.measured
