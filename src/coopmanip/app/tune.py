@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .sweep import RUNS, SweepRun, dask_client, run_one, write_row
+from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, write_row
 from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text
 
 __all__ = [
@@ -345,8 +345,6 @@ def tune(
     optuna.logging.disable_default_handler()
     optuna.logging.enable_propagation()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    from .sweep import read_runs, remove_stale_rows
-
     folder = Path(evidence) / RUNS
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_rows(folder)
