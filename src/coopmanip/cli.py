@@ -418,6 +418,10 @@ def cmd_sweep(args) -> int:
             f"coopmanip: interrupted; the finished runs are kept in {args.out}/runs.parquet: the same command resumes",
             file=sys.stderr,
         )
+        if not args.no_summary and len(read_runs(args.out)):  # the runs so far, as a page
+            from .app.sweep_summary import write_summary
+
+            print(f"summary of the runs so far: {write_summary(args.out)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
         bar.close()

@@ -91,6 +91,26 @@ def test_a_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     assert f"{12 - len(before)} runs now" in r.stdout
 
 
+def test_an_interrupted_sweep_says_its_runs_are_kept_and_summarizes_them(tmp_path):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it): exit 130, the rows so far
+    kept, a summary page of them, and no traceback."""
+    p = _write(tmp_path, mass="values = [0.05, 0.055, 0.06, 0.062, 0.065, 0.07]", scale="values = [1.0, 1.1]")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "coopmanip.cli", "sweep", str(p), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t0 = time.monotonic()
+    while len(done_runs(out)) < 2 and time.monotonic() - t0 < 120 and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "the finished runs are kept" in err and "the same command resumes" in err
+    assert "Traceback" not in err, err[-2000:]
+    n = len(read_runs(out))
+    assert 2 <= n < 12 and (out / "summary.html").is_file()
+    assert f"{n} of 12 planned runs in the table" in (out / "summary.html").read_text()
+
+
 def test_bad_sweep_files_are_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "b"\nscenario = "paper-exp-adaptive"\n[[parameters]]\npath = "object.mass"\n')

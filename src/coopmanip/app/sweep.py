@@ -392,23 +392,41 @@ def sweep(
     return written
 
 
+def _local_cluster(workers: int):
+    """A LocalCluster of single-threaded worker processes that ignore SIGINT.
+
+    A terminal's Ctrl-C reaches the whole process group: the workers would each print a
+    KeyboardInterrupt traceback while this process ends the sweep and keeps its rows. Their
+    processes inherit an ignored SIGINT (Python installs its handler only over the default
+    one), so SIGINT is ignored while they start (a Ctrl-C in those ~2 s is lost). Any free
+    dashboard port: two sweeps at once must not fight over 8787.
+    """
+    import signal
+    import threading
+
+    from distributed import LocalCluster
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+
+
 @contextmanager
 def dask_client(workers: int = 2, scheduler: str | None = None, client: Any = None) -> Iterator[Any]:
     """A Dask ``distributed.Client``: ``client`` itself when given (left open), else one on the
     scheduler at ``scheduler``, or on a local cluster of ``workers`` single-threaded processes
     (closed on exit)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if client is not None:
         yield client
         return
 
-    # Any free port for the dashboard: two sweeps at once must not fight over 8787.
-    cluster = (
-        None
-        if scheduler
-        else LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-    )
+    cluster = None if scheduler else _local_cluster(workers)
     client = Client(scheduler or cluster)
     log.info("Dask dashboard: %s", client.dashboard_link)
     try:
