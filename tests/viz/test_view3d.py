@@ -122,3 +122,22 @@ def test_time_slider_moves_the_arms(tmp_path):
         shots.append(imread(shot)[:, :540, :3])
     changed = (np.abs(shots[0] - shots[1]).max(axis=2) > 0.1).mean()
     assert changed > 0.01, changed
+
+
+def test_a_stopped_run_shows_its_stop(tmp_path):
+    """paper-exp-ppc leaves a funnel at 0.225 s: the caption says so from the start, and a red box
+    is drawn around the object at the stop (at the last sample), not before."""
+    scn, text = load_scenario("paper-exp-ppc")
+    out = run(scn, tmp_path / "run", text=text, duration=0.5, figures=False, keep_result=True)
+    assert out.result.status == "stopped"
+    page = write_view3d(tmp_path / "v.html", build_run(scn, text).plant, out.result)
+    body = page.read_text(encoding="utf-8")
+    m = re.search(r'<div id="view3d-events"><div class="stop">([^<]*)</div></div>', body)
+    assert m is not None and "left its funnel at t = 0.2250 s" in m.group(1)
+    red = []
+    for t in ("0", repr(float(out.result.time[-1] - out.result.time[0]))):  # exactly the last sample
+        shot = tmp_path / f"t{t}.png"
+        _chromium(tmp_path, f"--screenshot={shot}", "--window-size=800,600", page.resolve().as_uri() + f"#t={t}")
+        rgb = imread(shot)[40:, :540, :3]  # below the caption, left of the controls
+        red.append(((rgb[..., 0] > 0.5) & (rgb[..., 1] < 0.35) & (rgb[..., 2] < 0.45)).sum())
+    assert red[1] > red[0] + 1000, red  # measured 183 (the x axis) and 3477 px

@@ -12,7 +12,10 @@ as a translucent green ghost, animated over at most ``max_frames`` logged
 samples (the nearest logged sample, no interpolation between them beyond
 three.js's keyframe blending). The viewer's "Animation" folder (open the
 controls, top right) has play / pause / reset and the time slider (scrubbing);
-time is in simulated seconds.
+time is in simulated seconds. A run that stopped (a funnel left, a non-finite
+state: :func:`~coopmanip.viz.markers.marker_kind`) shows a translucent red box
+around the object from its stop on, as ``coopmanip animate`` turns it red; the
+page's caption lists the stops and failures with their times.
 """
 
 from __future__ import annotations
@@ -31,15 +34,17 @@ import pinocchio as pin
 
 from ..conventions import matrix_from_quat
 from ..io.outputs import atomic_write
-from ..io.results import SimulationResult
+from ..io.results import Event, SimulationResult
 from ..models.visual import VisualShape, arm_visuals
 from ..sim.plant import PlantModel
+from .markers import marker_kind, marker_text
 
 __all__ = ["view3d_html", "write_view3d", "MAX_FRAMES"]
 
 MAX_FRAMES = 300
 OBJECT_COLOR = 0x3070D0
 GHOST_COLOR = 0x20C040
+STOP_COLOR = 0xE01A1A  # coopmanip animate's STOP_RGBA
 
 
 def _meshcat() -> None:
@@ -89,7 +94,7 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
     _meshcat()
     import meshcat.animation as ma
     import meshcat.geometry as g
-    from meshcat.commands import SetAnimation, SetObject, SetTransform
+    from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
     from meshcat.path import Path as McPath
 
     root = McPath(("coopmanip",))
@@ -117,6 +122,13 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
     cmds.append(SetObject(obj_geom, g.MeshLambertMaterial(color=OBJECT_COLOR), root.append("object")).lower())
     ghost_mat = g.MeshLambertMaterial(color=GHOST_COLOR, opacity=0.35, transparent=True)
     cmds.append(SetObject(ghost_geom, ghost_mat, root.append("desired")).lower())
+    t_stop = _stop_time(result.events)
+    stop_path = root.append("object").append("stop")  # a child: it moves with the object
+    if t_stop is not None:
+        stop_geom = g.Box(list(2 * 1.08 * half)) if half is not None else g.Sphere(0.03)
+        stop_mat = g.MeshLambertMaterial(color=STOP_COLOR, opacity=0.55, transparent=True)
+        cmds.append(SetObject(stop_geom, stop_mat, stop_path).lower())
+        cmds.append(SetProperty("visible", False, stop_path).lower())
 
     datas = [arm.model.createData() for arm in plant.arms]
 
@@ -142,8 +154,27 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
         with anim.at_frame(SimpleNamespace(path=McPath(())), t) as fr:
             for path, T in poses(int(k)):
                 fr[path].set_transform(T)
+            if t_stop is not None:  # a stop is logged after the last sample: that one shows it
+                stopped = bool(result.time[k] >= t_stop or k == ks[-1])
+                fr["/".join(stop_path.entries)].set_property("visible", "boolean", stopped)
     cmds.append(SetAnimation(anim, play=False, repetitions=1).lower())
     return cmds
+
+
+def _stop_time(events: list[Event]) -> float | None:
+    """The first stop's time (s; None: the run did not stop)."""
+    stops = [e.time for e in events if marker_kind(e) == "stop" and np.isfinite(e.time)]
+    return min(stops) if stops else None
+
+
+def _caption(events: list[Event]) -> str:
+    """The page's list of stops and failures (HTML, escaped); empty without any."""
+    lines = [
+        f'<div class="{marker_kind(e)}">{html.escape(marker_text(e))}: {html.escape(e.message)}</div>'
+        for e in events
+        if marker_kind(e) in ("stop", "failure")
+    ]
+    return f'<div id="view3d-events">{"".join(lines)}</div>' if lines else ""
 
 
 def _camera(plant: PlantModel, result: SimulationResult) -> tuple[list[float], list[float]]:
@@ -179,10 +210,14 @@ def view3d_html(plant: PlantModel, result: SimulationResult, title: str = "", ma
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
 #view3d-status {{ position: absolute; left: 4px; bottom: 0; margin: 0; font: 11px monospace; color: #ddd; }}
+#view3d-events {{ position: absolute; left: 6px; top: 4px; font: 13px sans-serif; max-width: 60vw; }}
+#view3d-events .stop {{ color: #e01a1a; }}
+#view3d-events .failure {{ color: #e08c00; }}
 </style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
+{_caption(result.events)}
 <pre id="view3d-status">loading</pre>
 <script>
 window.__view3d_errors = [];
