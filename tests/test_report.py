@@ -2,10 +2,7 @@
 and rendered by headless Chromium (which CI installs: ``make system-deps``)."""
 
 import base64
-import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -131,40 +128,10 @@ def test_claim_figures_not_in_a_section_get_their_own(tmp_path, pngs):
     assert len(re.findall(r"<img ", text)) == 2
 
 
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--hide-scrollbars",
-]
-
-
-def test_chromium_renders_the_report(tmp_path, pngs):
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        pytest.fail(
-            "chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh) "
-            "to install Debian's chromium; CI installs it before the tests"
-        )
+def test_chromium_renders_the_report(tmp_path, pngs, chromium):
     path = sample(tmp_path, pngs)
     shot = tmp_path / "shot.png"
-    cmd = [
-        chromium,
-        *CHROMIUM_FLAGS,
-        f"--user-data-dir={tmp_path / 'profile'}",
-        f"--screenshot={shot}",
-        "--window-size=1280,2000",
-        path.resolve().as_uri(),
-    ]
-    out = subprocess.run(
-        cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path, env={**os.environ, "HOME": str(tmp_path)}
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
+    out = chromium(f"--screenshot={shot}", "--window-size=1280,2000", path.resolve().as_uri())
     assert shot.exists(), out.stderr[-2000:]
     img = imread(shot)
     assert img.shape[:2] == (2000, 1280), img.shape

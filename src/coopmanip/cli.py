@@ -322,10 +322,7 @@ def cmd_tune(args) -> int:
         uncertainty=args.uncertainty,
         verify=not args.no_verify,
     )
-    if not args.verbose:  # Dask logs every cluster start and stop at INFO, Optuna every study
-        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
-        logging.getLogger("distributed").setLevel(logging.ERROR)
-        logging.getLogger("optuna").setLevel(logging.WARNING)
+    _quiet_dask(args)
     bar = Progress(f"tune {scn.name}", enabled=not args.verbose)
     evidence = evidence_dir(args.out)
     try:
@@ -394,13 +391,19 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _quiet_dask(args) -> None:
+    """Without -v: Dask logs every cluster start and stop at INFO, Optuna every study."""
+    if not args.verbose:
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # the worker processes read it
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        logging.getLogger("optuna").setLevel(logging.WARNING)
+
+
 def cmd_sweep(args) -> int:
     from .app.sweep import load_sweep, read_runs, sweep
 
     spec, text = load_sweep(args.sweep)
-    if not args.verbose:  # Dask logs every cluster start and stop at INFO
-        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # the worker processes read it
-        logging.getLogger("distributed").setLevel(logging.ERROR)
+    _quiet_dask(args)
     bar = Progress(spec.name, enabled=not args.verbose)
     try:
         rows = sweep(

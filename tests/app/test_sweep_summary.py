@@ -4,10 +4,7 @@ headless Chromium shows it after a tiny real sweep."""
 
 import json
 import math
-import os
 import re
-import shutil
-import subprocess
 
 import numpy as np
 import pandas as pd
@@ -18,20 +15,6 @@ from scipy.stats import binomtest, norm
 from coopmanip.app.sweep import SummarySpec, SweepSpec, load_sweep, read_runs, sweep, write_row
 from coopmanip.app.sweep_summary import level_labels, summarize, wilson, write_summary
 from coopmanip.errors import InputError
-
-FLAGS = [  # tests/viz/test_view3d.py's
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--hide-scrollbars",
-    "--virtual-time-budget=5000",
-]
 
 
 def _spec(parameters, mode="grid", **summary) -> SweepSpec:
@@ -280,18 +263,7 @@ def test_pages_of_empty_all_error_and_single_run_sweeps(tmp_path):
 # --- a real sweep, its page in Chromium ---------------------------------------------------------
 
 
-def _chromium(tmp_path, *args):
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        pytest.fail("chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh)")
-    cmd = [chromium, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", *args]
-    env = {**os.environ, "HOME": str(tmp_path)}
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path, env=env)
-    assert out.returncode == 0, out.stderr[-2000:]
-    return out
-
-
-def test_a_real_sweep_summary_in_chromium(tmp_path, capsys):
+def test_a_real_sweep_summary_in_chromium(tmp_path, capsys, chromium):
     pytest.importorskip("distributed")
     from coopmanip.cli import main
 
@@ -317,7 +289,7 @@ def test_a_real_sweep_summary_in_chromium(tmp_path, capsys):
     assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:|//|file:)""", html, re.I)
     assert not re.search(r"<script|<link|@import|<iframe", html, re.I)
 
-    dom = _chromium(tmp_path, "--dump-dom", page.resolve().as_uri()).stdout
+    dom = chromium("--dump-dom", page.resolve().as_uri()).stdout
     success = re.search(r'<table class="success">(.*?)</table>', dom, re.S).group(1)
     cells = {
         re.sub("<[^>]+>", "", r[0]): [re.sub("<[^>]+>", "", c) for c in r[1:]]
@@ -334,7 +306,7 @@ def test_a_real_sweep_summary_in_chromium(tmp_path, capsys):
     assert "object.mass: must be a positive number" in dom and len(re.findall(r"<img ", dom)) == 3
 
     shot = tmp_path / "shot.png"
-    _chromium(tmp_path, f"--screenshot={shot}", "--window-size=1000,1400", page.resolve().as_uri())
+    chromium(f"--screenshot={shot}", "--window-size=1000,1400", page.resolve().as_uri())
     rgb = imread(shot)[..., :3]
     assert rgb.shape[:2] == (1400, 1000) and rgb.std() > 0.05  # not one colour
     assert ((rgb < 0.5).all(axis=2)).mean() > 0.005  # dark text drawn

@@ -96,6 +96,17 @@ def test_the_default_gains_per_controller_and_funnels_one_or_per_component():
     ]
 
 
+def test_every_controller_kind_with_default_gains_names_gains_its_spec_has():
+    """DEFAULT_GAINS against the controller specs: each default path is a field of its kind."""
+    from coopmanip.app.controllers import CONTROLLERS
+    from coopmanip.app.tune_space import DEFAULT_GAINS
+
+    for kind, paths in DEFAULT_GAINS.items():
+        fields = CONTROLLERS[kind].model_fields
+        for path in paths:
+            assert path.split(".")[1] in fields, (kind, path)
+
+
 def test_the_tuned_file_keeps_the_comments_and_sets_exactly_the_tuned_values():
     scn, text = load_scenario("paper-sim-ppc-1khz")
     values = {"controller.g_v": 2.5, "controller.funnels_v.decay": 0.25, "controller.k_posture": 3.0}

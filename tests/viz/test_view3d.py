@@ -1,10 +1,7 @@
 """The offline 3-D view (view3d.html): self-contained, and drawn by headless Chromium's
 WebGL (SwiftShader, on the CPU) with no error raised by the page."""
 
-import os
 import re
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -15,20 +12,6 @@ from coopmanip.app.run import run
 from coopmanip.app.scenario import load_scenario
 from coopmanip.viz.view3d import write_view3d
 
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",  # WebGL still runs, on SwiftShader (CPU); allowed explicitly below
-    "--enable-unsafe-swiftshader",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--hide-scrollbars",
-    "--virtual-time-budget=5000",
-]
-
 
 @pytest.fixture(scope="module")
 def view(tmp_path_factory):
@@ -38,17 +21,6 @@ def view(tmp_path_factory):
     assert (tmp / "run" / "view3d.html").is_file()
     path = write_view3d(tmp / "v" / "view3d.html", build_run(scn, text).plant, out.result, title="exp <0.2 s>")
     return path
-
-
-def _chromium(tmp_path, *args):
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        pytest.fail("chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh)")
-    cmd = [chromium, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", *args]
-    env = {**os.environ, "HOME": str(tmp_path)}
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=90, cwd=tmp_path, env=env)
-    assert out.returncode == 0, out.stderr[-2000:]
-    return out
 
 
 def test_view_is_self_contained(view):
@@ -62,10 +34,10 @@ def test_view_is_self_contained(view):
     assert view.stat().st_size < 3e6  # the planar WidowX pair: about 0.94 MB
 
 
-def test_chromium_draws_the_view(view, tmp_path):
+def test_chromium_draws_the_view(view, tmp_path, chromium):
     # The page's own status line (filled in after two drawn frames) carries the errors it
     # caught (window "error" events and console.error): dumped with the DOM.
-    dom = _chromium(tmp_path, "--dump-dom", view.resolve().as_uri()).stdout
+    dom = chromium("--dump-dom", view.resolve().as_uri()).stdout
     status = re.search(r'<pre id="view3d-status"[^>]*>([^<]*)<', dom)
     assert status is not None, dom[-2000:]
     m = re.fullmatch(r"rendered; animation ([\d.]+) s, (\d+) tracks; errors: \[\]", status.group(1))
@@ -74,7 +46,7 @@ def test_chromium_draws_the_view(view, tmp_path):
     assert int(m.group(2)) == 16  # 14 moving arm shapes, the object and the desired pose
 
     shot = tmp_path / "shot.png"
-    _chromium(tmp_path, f"--screenshot={shot}", "--window-size=800,600", view.resolve().as_uri())
+    chromium(f"--screenshot={shot}", "--window-size=800,600", view.resolve().as_uri())
     rgb = imread(shot)[..., :3]
     assert rgb.shape[:2] == (600, 800)
     assert rgb.std() > 0.05  # not one colour
@@ -88,7 +60,7 @@ def test_chromium_draws_the_view(view, tmp_path):
     assert np.isfinite(rgb).all()
 
 
-def test_report_embeds_the_view(view, tmp_path):
+def test_report_embeds_the_view(view, tmp_path, chromium):
     from coopmanip.viz.report import write_report
 
     report = write_report(view.parent.parent / "report.html", "r", [], views={"paper-exp <a>": "v/view3d.html"})
@@ -98,14 +70,14 @@ def test_report_embeds_the_view(view, tmp_path):
     # Without views the report stays one file with no frame (tests/test_report.py).
     assert "<iframe" not in write_report(tmp_path / "plain.html", "r", []).read_text(encoding="utf-8")
     shot = tmp_path / "report.png"
-    _chromium(tmp_path, f"--screenshot={shot}", "--window-size=800,900", report.resolve().as_uri())
+    chromium(f"--screenshot={shot}", "--window-size=800,900", report.resolve().as_uri())
     rgb = imread(shot)[..., :3]
     # The framed view is drawn (the CSP lets the file frame load): the object's teal patch.
     teal = (rgb[..., 1] > 0.45) & (rgb[..., 2] > 0.45) & (rgb[..., 0] < 0.3)
     assert teal.sum() > 300, teal.sum()
 
 
-def test_time_slider_moves_the_arms(tmp_path):
+def test_time_slider_moves_the_arms(tmp_path, chromium):
     """Scrubbing (``#t=`` seeks as the slider does): a hand-made result whose first arm
     turns by 0.8 rad per joint after the first sample is drawn differently at t = 0 and at the end."""
     import copy
@@ -118,13 +90,13 @@ def test_time_slider_moves_the_arms(tmp_path):
     shots = []
     for t in ("0", f"{res.time[-1] - res.time[0]:.6f}"):
         shot = tmp_path / f"t{t}.png"
-        _chromium(tmp_path, f"--screenshot={shot}", "--window-size=800,600", page.resolve().as_uri() + f"#t={t}")
+        chromium(f"--screenshot={shot}", "--window-size=800,600", page.resolve().as_uri() + f"#t={t}")
         shots.append(imread(shot)[:, :540, :3])
     changed = (np.abs(shots[0] - shots[1]).max(axis=2) > 0.1).mean()
     assert changed > 0.01, changed
 
 
-def test_a_stopped_run_shows_its_stop(tmp_path):
+def test_a_stopped_run_shows_its_stop(tmp_path, chromium):
     """paper-exp-ppc leaves a funnel at 0.225 s: the caption says so from the start, and a red box
     is drawn around the object at the stop (at the last sample), not before."""
     scn, text = load_scenario("paper-exp-ppc")
@@ -137,7 +109,7 @@ def test_a_stopped_run_shows_its_stop(tmp_path):
     red = []
     for t in ("0", repr(float(out.result.time[-1] - out.result.time[0]))):  # exactly the last sample
         shot = tmp_path / f"t{t}.png"
-        _chromium(tmp_path, f"--screenshot={shot}", "--window-size=800,600", page.resolve().as_uri() + f"#t={t}")
+        chromium(f"--screenshot={shot}", "--window-size=800,600", page.resolve().as_uri() + f"#t={t}")
         rgb = imread(shot)[40:, :540, :3]  # below the caption, left of the controls
         red.append(((rgb[..., 0] > 0.5) & (rgb[..., 1] < 0.35) & (rgb[..., 2] < 0.45)).sum())
     assert red[1] > red[0] + 1000, red  # measured 183 (the x axis) and 3477 px

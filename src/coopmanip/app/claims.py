@@ -229,11 +229,6 @@ def evaluate_claims(
     return out
 
 
-def _ratio(m: dict, key: str) -> str:
-    """A funnel ratio for the claims text; "n/a" when the run measured none (a null metric)."""
-    return "n/a" if m.get(key) is None else f"{m[key]:.3g}"
-
-
 def _inside_funnels(m: dict) -> bool:
     """Whether a completed run kept its pose and velocity errors inside their funnels (a missing
     ratio counts as outside)."""
@@ -253,7 +248,7 @@ def _ppc_claims(m: dict, suffix: str, control: str) -> list:
     return [
         Claim(
             "PPC: pose and velocity errors stay inside their funnels" + suffix,
-            f"max |e|/rho pose {_ratio(m, 'funnel_ratio_max')}, velocity {_ratio(m, 'velocity_funnel_ratio_max')} "
+            f"max |e|/rho pose {_g(m.get('funnel_ratio_max'))}, velocity {_g(m.get('velocity_funnel_ratio_max'))} "
             f"over {m['sim_time_s']:.3g} s (every control call)" + _stop_text(m),
             inside,
             note,
@@ -402,7 +397,7 @@ def _experiment_ppc_claim(m: dict) -> Claim:
     within = m["torque_ratio_max"] <= 1.0
     return Claim(
         "Experiment (PPC): errors inside the funnels, torques within the motor limits",
-        f"max |e|/rho pose {_ratio(m, 'funnel_ratio_max')}, velocity {_ratio(m, 'velocity_funnel_ratio_max')}; "
+        f"max |e|/rho pose {_g(m.get('funnel_ratio_max'))}, velocity {_g(m.get('velocity_funnel_ratio_max'))}; "
         f"max |tau_cmd|/limit {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s" + _stop_text(m),
         _inside_funnels(m) and within,
         "our planar model of the WidowX arms, 120 Hz control",

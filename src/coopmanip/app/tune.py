@@ -139,7 +139,7 @@ class TrialScore:
 
 
 def _num(v: Any) -> float:
-    return float(v) if _is_number(v) and v is not None else float("nan")
+    return float(v) if _is_number(v) else float("nan")
 
 
 def score_trial(rows: Sequence[dict], settings: TuneSettings, duration: float | None = None) -> TrialScore:
@@ -159,9 +159,8 @@ def score_trial(rows: Sequence[dict], settings: TuneSettings, duration: float | 
     obj = float(np.nanmax(objective)) if np.any(np.isfinite(objective)) else _NO_VALUE
     tq = float(np.nanmax(torque)) if np.any(np.isfinite(torque)) else float("inf")
     c_torque = math.log(tq / settings.max_torque_ratio) if np.isfinite(tq) and tq > 0 else _NO_COMMAND
-    c_completed = SURVIVAL_WEIGHT * (1.0 - min(survived)) if completed < len(rows) else 0.0
-    if completed < len(rows):
-        c_completed = max(c_completed, 1e-6)  # a run that stopped at its last step is still not complete
+    # (a run that stopped at its last step is still not complete: at least 1e-6)
+    c_completed = max(SURVIVAL_WEIGHT * (1.0 - min(survived)), 1e-6) if completed < len(rows) else 0.0
     margins = [_num(r.get("sampled_margin_max")) for r in rows]
     margin = float(np.nanmax(margins)) if np.any(np.isfinite(margins)) else float("nan")
     c_sampled = math.log(margin / 2.0) if settings.sampled_margin and np.isfinite(margin) and margin > 0 else 0.0
@@ -294,34 +293,112 @@ def _plain(v: Any) -> Any:
     return v.tolist() if hasattr(v, "tolist") else str(v)
 
 
-def _evaluate(client, base_text, settings, batch, duration, out_rows, kept, on_run) -> list[tuple[list[dict], float]]:
-    """Run every (candidate, sample) of ``batch`` (``(trial, values)`` pairs; trial -1: the
-    verification) on ``client``; each row is written to ``out_rows`` as it completes. A row in
-    ``kept`` (run index -> row, from an interrupted tuning) with the same values is used instead
-    of running again. Returns per candidate its rows in sample order and their total wall time [s]."""
-    from distributed import as_completed
+@dataclass
+class _Runs:
+    """Where a tuning's runs go: the Dask ``client``, the row files in ``folder``, the rows an
+    interrupted tuning ``kept`` (run index -> row), and the progress over ``total`` runs."""
 
+    client: Any
+    base_text: str
+    settings: TuneSettings
+    folder: Path
+    kept: dict[int, dict]
+    total: int
+    progress: Callable[[int, int], None] | None
+    done: int = 0
+    reused: int = 0
+
+    def _count(self, reused: bool) -> None:
+        self.done += 1
+        self.reused += reused
+        if self.progress is not None:
+            self.progress(self.done, self.total)
+
+    def evaluate(self, batch: Sequence[tuple[int, dict[str, Any]]], duration: float) -> list[tuple[list[dict], float]]:
+        """Run every (candidate, sample) of ``batch`` (``(trial, values)`` pairs; trial -1: the
+        verification), each row written as it completes; a kept row with the same values is used
+        instead of running again. Returns per candidate its rows in sample order and their
+        total wall time [s]."""
+        from distributed import as_completed
+
+        st = self.settings
+        U = len(st.uncertainty)
+        futures = {}
+        got: list[list[Any]] = [[None] * U for _ in batch]
+        for b, (trial, values) in enumerate(batch):
+            index = (st.trials if trial < 0 else trial) * U  # run indices: trial-major, verification last
+            for u, unc in enumerate(st.uncertainty):
+                run = SweepRun(index + u, {**unc, **values})
+                old = self.kept.get(run.run)
+                if old is not None and _same(old, run.values):
+                    got[b][u] = old
+                    self._count(True)
+                    continue
+                fut = self.client.submit(run_one, self.base_text, run, duration, None, st.sampled_margin, pure=False)
+                futures[fut] = (b, u, trial)
+        for fut in as_completed(list(futures)):
+            b, u, trial = futures[fut]
+            row = fut.result() | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"}
+            got[b][u] = row
+            write_row(self.folder, row)
+            self._count(False)
+        return [(rows, float(sum(r["wall_s"] for r in rows))) for rows in got]
+
+
+def _study(settings: TuneSettings):
+    """The seeded TPE study, trial 0 enqueued as the scenario's own gains, and the search space."""
+    import optuna
+
+    # Through `logging`, never printed; Optuna logs every study and trial at INFO (ours: each trial).
+    optuna.logging.disable_default_handler()
+    optuna.logging.enable_propagation()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    dists: dict[str, optuna.distributions.BaseDistribution] = {
+        g.path: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in settings.gains
+    }
+    sampler = optuna.samplers.TPESampler(
+        seed=settings.seed,
+        multivariate=True,
+        constant_liar=True,
+        n_startup_trials=max(1, min(10, settings.trials // 3)),
+    )
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    study.enqueue_trial({g.path: g.baseline for g in settings.gains}, skip_if_exists=False)
+    return study, dists
+
+
+def _search(settings: TuneSettings, runs: _Runs) -> tuple[list[dict], dict[int, TrialScore], dict[int, dict]]:
+    """Every trial, asked and told in batches that fill the workers: ``(trial rows, scores and
+    searched numbers by trial)``."""
+    study, dists = _study(settings)
     U = len(settings.uncertainty)
-    futures = {}
-    got: list[list[Any]] = [[None] * U for _ in batch]
-    for b, (trial, values) in enumerate(batch):
-        index = (settings.trials if trial < 0 else trial) * U  # run indices: trial-major, verification last
-        for u, unc in enumerate(settings.uncertainty):
-            run = SweepRun(index + u, {**unc, **values})
-            old = kept.get(run.run)
-            if old is not None and _same(old, run.values):
-                got[b][u] = old
-                on_run(True)
-                continue
-            margin = settings.sampled_margin
-            futures[client.submit(run_one, base_text, run, duration, None, margin, pure=False)] = (b, u, trial)
-    for fut in as_completed(list(futures)):
-        b, u, trial = futures[fut]
-        row = fut.result() | {"trial": trial, "sample": u, "phase": "verify" if trial < 0 else "search"}
-        got[b][u] = row
-        write_row(out_rows, row)
-        on_run(False)
-    return [(rows, float(sum(r["wall_s"] for r in rows))) for rows in got]
+    per_batch = max(1, math.ceil(max(1, sum(runs.client.nthreads().values())) / U))
+    log.info("tuning %s: %d trials x %d samples, %d trials at a time", settings.scenario, settings.trials, U, per_batch)
+    rows_out: list[dict] = []
+    scores: dict[int, TrialScore] = {}
+    params: dict[int, dict] = {}
+    while len(rows_out) < settings.trials:
+        asked = [study.ask(dists) for _ in range(min(per_batch, settings.trials - len(rows_out)))]
+        for t in asked:
+            params[t.number] = {g.path: float(t.params[g.path]) for g in settings.gains}
+        results = runs.evaluate(
+            [(t.number, _values(settings.gains, params[t.number])) for t in asked], settings.duration
+        )
+        for t, (rows, wall) in zip(asked, results):
+            score = score_trial(rows, settings)
+            for key, c in zip(CONSTRAINTS, score.constraints):
+                t.set_constraint(key, c)  # TPE ranks infeasible trials after feasible ones
+            study.tell(t, score.objective)
+            scores[t.number] = score
+            rows_out.append(_trial_row(t.number, params[t.number], settings.gains, score, wall))
+            log.info(
+                "trial %d: objective %.4g, torque ratio %.3g, feasible %s",
+                t.number,
+                score.objective,
+                score.torque_ratio,
+                score.feasible,
+            )
+    return rows_out, scores, params
 
 
 def tune(
@@ -338,13 +415,8 @@ def tune(
     complete. The runs go to ``client`` (a ``distributed.Client``) when given, else to a client
     of :func:`~coopmanip.app.sweep.dask_client`. ``progress(done, total)`` after each run.
     Returns the :class:`TuneResult` (written by the caller: :func:`write_evidence`)."""
-    import optuna
     import pandas as pd
 
-    # Through `logging`, never printed; Optuna logs every study and trial at INFO (ours: each trial).
-    optuna.logging.disable_default_handler()
-    optuna.logging.enable_propagation()
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     folder = Path(evidence) / RUNS
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_rows(folder)
@@ -353,73 +425,17 @@ def tune(
         log.info("%s: %d runs of an interrupted tuning kept; they are not run again", evidence, len(kept))
     U = len(settings.uncertainty)
     total = settings.trials * U + (U if settings.verify_duration else 0)
-    done, reused_runs = [0], [0]
-
-    def on_run(reused: bool):
-        done[0] += 1
-        reused_runs[0] += reused
-        if progress is not None:
-            progress(done[0], total)
-
-    dists: dict[str, optuna.distributions.BaseDistribution] = {
-        g.path: optuna.distributions.FloatDistribution(g.low, g.high, log=True) for g in settings.gains
-    }
-    sampler = optuna.samplers.TPESampler(
-        seed=settings.seed,
-        multivariate=True,
-        constant_liar=True,
-        n_startup_trials=max(1, min(10, settings.trials // 3)),
-    )
-    study = optuna.create_study(direction="minimize", sampler=sampler)
-    study.enqueue_trial({g.path: g.baseline for g in settings.gains}, skip_if_exists=False)
-    trial_rows: list[dict] = []
-    scores: dict[int, TrialScore] = {}
-    with dask_client(workers, scheduler, client) as client:
-        slots = max(1, sum(client.nthreads().values()))
-        per_batch = max(1, math.ceil(slots / U))
-        log.info(
-            "tuning %s: %d trials x %d samples, %d trials at a time", settings.scenario, settings.trials, U, per_batch
-        )
-        while len(trial_rows) < settings.trials:
-            n = min(per_batch, settings.trials - len(trial_rows))
-            asked = [study.ask(dists) for _ in range(n)]
-            params = [{g.path: float(t.params[g.path]) for g in settings.gains} for t in asked]
-            batch = [_values(settings.gains, p) for p in params]
-            results = _evaluate(
-                client,
-                base_text,
-                settings,
-                list(zip([t.number for t in asked], batch)),
-                settings.duration,
-                folder,
-                kept,
-                on_run,
-            )
-            for t, p, (rows, wall) in zip(asked, params, results):
-                score = score_trial(rows, settings)
-                for key, c in zip(CONSTRAINTS, score.constraints):
-                    t.set_constraint(key, c)  # TPE ranks infeasible trials after feasible ones
-                study.tell(t, score.objective)
-                scores[t.number] = score
-                trial_rows.append(_trial_row(t.number, p, settings.gains, score, wall))
-                log.info(
-                    "trial %d: objective %.4g, torque ratio %.3g, feasible %s",
-                    t.number,
-                    score.objective,
-                    score.torque_ratio,
-                    score.feasible,
-                )
+    with dask_client(workers, scheduler, client) as c:
+        runs = _Runs(c, base_text, settings, folder, kept, total, progress)
+        trial_rows, scores, params = _search(settings, runs)
         trials = pd.DataFrame(trial_rows)
         feasible = trials[trials["feasible"]]
         best = int(feasible.loc[feasible["objective"].idxmin(), "trial"]) if len(feasible) else None
         best_values, verify = {}, None
         if best is not None:
-            row = trials[trials["trial"] == best].iloc[0]
-            best_values = _values(settings.gains, {g.path: float(row[f"x:{g.path}"]) for g in settings.gains})
+            best_values = _values(settings.gains, params[best])
             if settings.verify_duration:
-                ((rows, _),) = _evaluate(
-                    client, base_text, settings, [(-1, best_values)], settings.verify_duration, folder, kept, on_run
-                )
+                ((rows, _),) = runs.evaluate([(-1, best_values)], settings.verify_duration)
                 verify = score_trial(rows, settings, settings.verify_duration)
     return TuneResult(
         settings,
@@ -430,7 +446,7 @@ def tune(
         scores.get(best) if best is not None else None,
         best_values,
         verify,
-        reused_runs[0],
+        runs.reused,
     )
 
 
@@ -536,17 +552,17 @@ def settings_for(
     if not T > 0:
         raise InputError(f"--duration {T:g}: give a positive duration in seconds")
     return TuneSettings(
-        scenario.name,
-        tuple(gs),
-        T,
-        trials,
-        seed,
-        objective,
-        max_torque_ratio,
-        samples,
-        source,
-        full if verify and T < full else None,
-        scenario.controller.kind == "ppc" and scenario.simulation.control == "sampled",
+        scenario=scenario.name,
+        gains=tuple(gs),
+        duration=T,
+        trials=trials,
+        seed=seed,
+        objective=objective,
+        max_torque_ratio=max_torque_ratio,
+        uncertainty=samples,
+        uncertainty_source=source,
+        verify_duration=full if verify and T < full else None,
+        sampled_margin=scenario.controller.kind == "ppc" and scenario.simulation.control == "sampled",
     )
 
 

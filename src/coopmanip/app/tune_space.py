@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 DEFAULT_GAINS: dict[str, tuple[str, ...]] = {
     "ppc": ("controller.g_s", "controller.g_v", "controller.funnels_s.decay", "controller.funnels_v.decay"),
     "adaptive": ("controller.k_p", "controller.k_zeta", "controller.K_v", "controller.gamma_i", "controller.gamma_O"),
-    "computed_torque": ("controller.k_p", "controller.k_d"),
+    "computed_torque": ("controller.K_p", "controller.K_d"),
 }
 #: The default factor range on a gain's scenario value.
 FACTOR_RANGE = (0.1, 10.0)

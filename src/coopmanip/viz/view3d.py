@@ -124,6 +124,7 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
     cmds.append(SetObject(ghost_geom, ghost_mat, root.append("desired")).lower())
     t_stop = _stop_time(result.events)
     stop_path = root.append("object").append("stop")  # a child: it moves with the object
+    stop_key = "/".join(stop_path.entries)
     if t_stop is not None:
         stop_geom = g.Box(list(2 * 1.08 * half)) if half is not None else g.Sphere(0.03)
         stop_mat = g.MeshLambertMaterial(color=STOP_COLOR, opacity=0.55, transparent=True)
@@ -156,7 +157,7 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
                 fr[path].set_transform(T)
             if t_stop is not None:  # a stop is logged after the last sample: that one shows it
                 stopped = bool(result.time[k] >= t_stop or k == ks[-1])
-                fr["/".join(stop_path.entries)].set_property("visible", "boolean", stopped)
+                fr[stop_key].set_property("visible", "boolean", stopped)
     cmds.append(SetAnimation(anim, play=False, repetitions=1).lower())
     return cmds
 
