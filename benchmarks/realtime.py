@@ -88,7 +88,7 @@ def loop_against_plant(name: str) -> None:
     n_steps = int(round(sim / cfg.dt))
     plant = bare_plant(rs, cfg, n_steps)
     plant_d = bare_plant(rs, cfg, n_steps, disturbances=True)
-    n_ctrl = n_steps // cfg.control_every()
+    n_ctrl = n_steps // cfg.control_every
     per_agent = (wall - plant_d) / (len(rs.arms) * n_ctrl) * 1e6
     print(
         f"  {name}: compiled loop {wall:.2f} s for {sim:.3g} s simulated ({sim / wall:.1f}x real time, "

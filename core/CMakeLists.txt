@@ -1,7 +1,7 @@
 # coopmanip-core: C++ mirror of coopmanip's per-arm terms and plant, on the Pinocchio
 # that the `pin` wheel ships (cmeel prefix), with nanobind bindings.
 #
-# Facts this file relies on (docs: /work/shared/notes/compiled-core.md):
+# Facts this file relies on (measured in the feasibility trial; core/README.md, "Build"):
 #  * libpinocchio_default.so holds explicit instantiations for double / VectorXd
 #    arguments; calls with those exact types link to it instead of compiling the
 #    algorithm here (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION comes with the target).

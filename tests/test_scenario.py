@@ -78,7 +78,7 @@ def test_builtin_experiment_scenario_numbers():
     assert [a.name for a in rs.arms] == ["planar_widowx"] * 2
     assert np.isclose(np.linalg.norm(rs.arms[1].X_WB.translation - rs.arms[0].X_WB.translation), 0.603)
     assert rs.obj_true.mass == 0.062 and rs.obj_true.size[:2] == (0.135, 0.044)
-    assert rs.config.control_every() * rs.config.dt == pytest.approx(1 / 120)
+    assert rs.config.control_period == pytest.approx(1 / 120)
     assert np.allclose(rs.torque_limits[0], [3.0, 1.25, 1.25])
     f = scn.controller.funnels_s
     assert [(x.value, x.rho_inf) for x in f] == [(0.03, 0.02), (0.03, 0.02), (0.2, 0.2)]

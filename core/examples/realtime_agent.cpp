@@ -3,8 +3,8 @@
 //   realtime_agent BUNDLE_DIR SENSOR_FILE TORQUE_FILE [--no-pace] [--duration S]
 //                  [--warmup N] [--realtime]
 //
-// BUNDLE_DIR   an agent bundle (coopmanip_core.export_agent_bundle; format in
-//              include/coopmanip/agent_bundle.hpp), adaptive or PPC law
+// BUNDLE_DIR   an agent bundle (`coopmanip export-bundle`; format in
+//              include/coopmanip/agent_bundle.hpp), any compiled law
 // SENSOR_FILE  one row per control instant: t q_1..q_nq dq_1..dq_nv (the agent's own
 //              readings; blank lines and '#' lines ignored), t on the bundle's grid
 // TORQUE_FILE  written after the run: one row per step, t tau_1..tau_nv (%.17g)
@@ -144,7 +144,7 @@ namespace
     return out;
   }
 
-  template<typename Law, typename Data>
+  template<typename Law>
   int run(const Options & o, const AgentBundle & b, const Law & law)
   {
     const int nq = law.ctx.arm.nq(), nv = law.ctx.arm.nv(), cols = 1 + nq + nv;
@@ -159,7 +159,7 @@ namespace
       }
 
     // Everything the loop touches exists before it starts: no allocation inside.
-    Data data = law.createData();
+    auto data = law.createData();
     std::vector<double> tau(n * static_cast<std::size_t>(nv));
     std::vector<double> step_ns(n);
     auto q = [&](std::size_t k) { return Eigen::Map<const VectorXd>(&rows[k * cols + 1], nq); };
@@ -226,7 +226,7 @@ namespace
       return 1;
     }
     std::fprintf(out, "# t tau_1..tau_%d of agent %d (%s law), one row per step\n", nv, b.agent,
-                 bundleLawName(b.law));
+                 b.kind.c_str());
     for (std::size_t k = 0; k < done; ++k)
     {
       std::fprintf(out, "%.17g", rows[k * cols]);
@@ -242,7 +242,7 @@ namespace
     const double median = sorted.empty() ? 0.0
                           : (sorted.size() % 2 ? sorted[sorted.size() / 2]
                                                : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]));
-    std::printf("realtime_agent: agent %d (%s law, %s), %zu steps at %.6g Hz, %s\n", b.agent, bundleLawName(b.law),
+    std::printf("realtime_agent: agent %d (%s law, %s), %zu steps at %.6g Hz, %s\n", b.agent, b.kind.c_str(),
                 law.ctx.arm.name.c_str(), done, 1.0 / b.control_period, o.pace ? "paced" : "not paced");
     std::printf("median_step_us %.3f\n", median * 1e-3);
     std::printf("worst_step_us %.3f\n", (sorted.empty() ? 0.0 : sorted.back()) * 1e-3);
@@ -269,9 +269,7 @@ int main(int argc, char ** argv)
   try
   {
     const AgentBundle b = loadAgentBundle(o.bundle);
-    if (b.law == BundleLaw::Adaptive)
-      return run<control::AdaptiveController, control::AdaptiveControllerData>(o, b, b.adaptive());
-    return run<control::PPCController, control::PPCControllerData>(o, b, b.ppc());
+    return std::visit([&](const auto & law) { return run(o, b, law); }, b.law);
   }
   catch (const std::exception & e)
   {

@@ -3,11 +3,13 @@
 // here (modelFromString lives in src/serialization.cpp).
 #include "coopmanip/agent_bundle.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <charconv>
 #include <cmath>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "coopmanip/serialization.hpp"
@@ -18,6 +20,15 @@ namespace coopmanip
 
   namespace
   {
+    /// The format this reader knows (agent_bundle.hpp).
+    constexpr int kBundleFormat = 2;
+
+    template<typename T>
+    struct TypeTag
+    {
+      typedef T type;
+    };
+
     bool validName(const std::string & s)
     {
       if (s.empty() || !(std::isalpha(static_cast<unsigned char>(s[0])) || s[0] == '_'))
@@ -225,31 +236,10 @@ namespace coopmanip
     for (std::size_t i = 0; i < fields_.size(); ++i)
       if (!used_[i])
         throw BundleError(path_, fields_[i].name, where(path_, fields_[i].line) + ": field '" + fields_[i].name
-                                                    + "': unknown field (not part of bundle_format 1 for this law)");
+                                                    + "': unknown field (not part of bundle_format 2 for this law)");
   }
 
   // --- the bundle ---------------------------------------------------------------------------
-
-  const char * bundleLawName(BundleLaw law)
-  {
-    return law == BundleLaw::Adaptive ? "adaptive" : "ppc";
-  }
-
-  const control::AdaptiveController & AgentBundle::adaptive() const
-  {
-    if (law != BundleLaw::Adaptive)
-      throw BundleError(directory, "law", directory + ": the bundle holds the " + bundleLawName(law)
-                                            + " law, not the adaptive law");
-    return std::get<control::AdaptiveController>(controller);
-  }
-
-  const control::PPCController & AgentBundle::ppc() const
-  {
-    if (law != BundleLaw::PPC)
-      throw BundleError(directory, "law", directory + ": the bundle holds the " + bundleLawName(law)
-                                            + " law, not the PPC law");
-    return std::get<control::PPCController>(controller);
-  }
 
   namespace
   {
@@ -389,115 +379,108 @@ namespace coopmanip
       const Eigen::Matrix<double, 10, 1> theta_O = fixedVector<10>(f, "theta_O");
       const Vector3d gravity = fixedVector<3>(f, "gravity_W");
       const int index = static_cast<int>(f.integer("agent", 0, 1 << 20));
-      return control::AgentContext(index, std::move(arm), X_EO, p_EO_O, theta_O, gravity, desiredTable(f, period),
+      std::shared_ptr<const control::DesiredTrajectoryTable> desired;
+      if (f.has("desired_t"))
+        desired = desiredTable(f, period);
+      return control::AgentContext(index, std::move(arm), X_EO, p_EO_O, theta_O, gravity, std::move(desired),
                                    distribution(f));
     }
 
-    control::AdaptiveController adaptiveLaw(const ArrayFile & f, control::AgentContext ctx)
+    /// Reads a law's parameters from the array file, by the names of its declaration.
+    struct ArrayReader
     {
-      const int k = ctx.dim(), p = ctx.arm.nparams();
-      control::AdaptiveGains g;
-      g.k_p = fixedVector<3>(f, "k_p");
-      g.k_zeta = fixedVector<3>(f, "k_zeta");
-      g.K_v = f.vector("K_v", k);
-      g.gamma_i = f.scalar("gamma_i");
-      g.gamma_O = f.scalar("gamma_O");
-      g.beta_i = f.scalar("beta_i");
-      g.beta_O = f.scalar("beta_O");
-      g.error = f.choice("error", {"quaternion", "unwinding_free"}) == "quaternion"
-                  ? control::AdaptiveError::Quaternion
-                  : control::AdaptiveError::UnwindingFree;
-      g.quaternion_sign = f.choice("quaternion_sign", {"nearest", "canonical"}) == "nearest"
-                            ? control::QuaternionSign::Nearest
-                            : control::QuaternionSign::Canonical;
-      g.has_delta = f.has("delta");
-      if (g.has_delta)
-      {
-        const VectorXd d = f.vector("delta", 4);
-        const ObjectNorm norm =
-          f.choice("delta_object_norm", {"pose", "pose_rate"}) == "pose" ? ObjectNorm::Pose : ObjectNorm::PoseRate;
-        g.delta = control::PaperDelta{d[0], d[1], d[2], d[3], norm};
-      }
-      else if (f.has("delta_object_norm"))
-        f.fail("delta_object_norm", "given without 'delta'");
-      const char * boxes[] = {"projection_lo_i", "projection_hi_i", "projection_lo_O", "projection_hi_O"};
-      int n_boxes = 0;
-      for (const char * b : boxes)
-        n_boxes += f.has(b) ? 1 : 0;
-      if (n_boxes != 0 && n_boxes != 4)
-        for (const char * b : boxes)
-          if (!f.has(b))
-            f.fail(b, "missing: the projection needs all four bounds (or none)");
-      g.has_projection = n_boxes == 4;
-      if (g.has_projection)
-      {
-        g.lo_i = f.vector("projection_lo_i", p);
-        g.hi_i = f.vector("projection_hi_i", p);
-        g.lo_O = f.vector("projection_lo_O", 10);
-        g.hi_O = f.vector("projection_hi_O", 10);
-      }
-      VectorXd theta_i0 = f.vector("theta_i0", p);
-      const Eigen::Matrix<double, 10, 1> theta_O0 = fixedVector<10>(f, "theta_O0");
-      try
-      {
-        return control::AdaptiveController(std::move(ctx), std::move(g), std::move(theta_i0), theta_O0);
-      }
-      catch (const std::invalid_argument & e)
-      {
-        throw BundleError(f.path(), "", f.path() + ": the adaptive law refuses this bundle: " + e.what());
-      }
-    }
+      const ArrayFile & f;
+      const control::LawDims dims;
 
-    std::vector<control::Funnel> funnels(const ArrayFile & f, const std::string & name, int k)
-    {
-      const MatrixXd m = f.matrix(name, k, 3);
-      const std::vector<std::string> & starts = f.text(name + "_start", k);
-      std::vector<control::Funnel> out;
-      for (int i = 0; i < k; ++i)
+      bool present(const char * name, bool * has) const
       {
-        control::Funnel fu{m(i, 0), m(i, 1), m(i, 2), control::FunnelStart::Given};
-        const std::string & s = starts[static_cast<std::size_t>(i)];
-        if (s == "given")
-          fu.start = control::FunnelStart::Given;
-        else if (s == "abs")
-          fu.start = control::FunnelStart::Abs;
-        else if (s == "norm")
-          fu.start = control::FunnelStart::Norm;
-        else
-          f.fail(name + "_start", "word " + std::to_string(i + 1) + " '" + s + "' is not one of given, abs, norm");
-        out.push_back(fu);
+        const bool p = f.has(name);
+        if (has != nullptr)
+          *has = p;
+        return p || has == nullptr;
       }
-      return out;
-    }
+      void real(const char * name, double & x, bool * has)
+      {
+        if (present(name, has))
+          x = f.scalar(name);
+      }
+      void flag(const char * name, bool & x)
+      {
+        x = f.integer(name, 0, 1) == 1;
+      }
+      template<typename Vec>
+      void vector(const char * name, Vec & x, const char * size, bool * has)
+      {
+        if (!present(name, has))
+          return;
+        bool may_be_empty = false;
+        const int n = dims.resolve(size, may_be_empty);
+        const VectorXd v = f.vector(name);
+        if (v.size() != n && !(may_be_empty && v.size() == 0))
+          f.fail(name, format("expected %d values (%s), got %ld", n, size, long(v.size())));
+        if (!v.allFinite())
+          f.fail(name, "non-finite value");
+        x = v;
+      }
+      template<typename E>
+      void choice(const char * name, E & x, const char * const * names, int n)
+      {
+        const std::string w = f.choice(name, std::vector<std::string>(names, names + n));
+        for (int i = 0; i < n; ++i)
+          if (w == names[i])
+            x = static_cast<E>(i);
+      }
+      void funnels(const char * name, std::vector<control::Funnel> & out)
+      {
+        const std::string n(name), starts_name = n + "_start";
+        const MatrixXd m = f.matrix(name, dims.k, 3);
+        const std::vector<std::string> & starts = f.text(starts_name, dims.k);
+        const std::vector<std::string> choices(control::kFunnelStartNames, control::kFunnelStartNames + 3);
+        out.clear();
+        for (int i = 0; i < dims.k; ++i)
+        {
+          control::Funnel fu{m(i, 0), m(i, 1), m(i, 2), control::FunnelStart::Given};
+          const std::string & s = starts[static_cast<std::size_t>(i)];
+          const auto it = std::find(choices.begin(), choices.end(), s);
+          if (it == choices.end())
+            f.fail(starts_name, "word " + std::to_string(i + 1) + " '" + s + "' is not one of given, abs, norm");
+          fu.start = static_cast<control::FunnelStart>(it - choices.begin());
+          out.push_back(fu);
+        }
+      }
+    };
 
-    control::PPCController ppcLaw(const ArrayFile & f, control::AgentContext ctx)
+    /// The law of kind `kind` among L..., read from `f` (BundleError naming an unknown kind).
+    template<typename... L>
+    BundleLaw readLaw(const ArrayFile & f, const std::string & kind, control::AgentContext & ctx,
+                      control::LawList<L...>)
     {
-      const int k = ctx.dim();
-      control::PPCGains g;
-      g.g_s = f.scalar("g_s");
-      g.g_v = f.scalar("g_v");
-      g.funnels_s = funnels(f, "funnels_s", k);
-      g.funnels_v = funnels(f, "funnels_v", k);
-      g.k_posture = f.scalar("k_posture");
-      g.k_damping = f.scalar("k_damping");
-      g.theta_bar = f.scalar("theta_bar");
-      g.q_posture = f.vector("q_posture", ctx.arm.isRedundant() ? ctx.arm.nq() : -1);
-      try
+      std::optional<BundleLaw> out;
+      const auto one = [&](auto tag) {
+        typedef typename decltype(tag)::type Law;
+        typedef control::LawTraits<Law> Traits;
+        if (out || kind != Traits::kind)
+          return;
+        typename Traits::Params params;
+        ArrayReader r{f, control::LawDims(ctx)};
+        Traits::visitParams(params, r);
+        try
+        {
+          out.emplace(Law(std::move(ctx), std::move(params)));
+        }
+        catch (const std::invalid_argument & e)
+        {
+          throw BundleError(f.path(), "", f.path() + ": the " + kind + " law refuses this bundle: " + e.what());
+        }
+      };
+      (one(TypeTag<L>()), ...);
+      if (!out)
       {
-        return control::PPCController(std::move(ctx), std::move(g));
+        std::string names;
+        ((names += (names.empty() ? "" : ", ") + std::string(control::LawTraits<L>::kind)), ...);
+        f.fail("law", "'" + kind + "' is not a compiled law (" + names + ")");
       }
-      catch (const std::invalid_argument & e)
-      {
-        throw BundleError(f.path(), "", f.path() + ": the PPC law refuses this bundle: " + e.what());
-      }
-    }
-
-    template<typename Law>
-    AgentBundle makeBundle(const std::string & directory, BundleLaw law, double period, double t_end, Law c)
-    {
-      const int agent = c.ctx.index;
-      const double t0 = c.ctx.desired->t0;
-      return AgentBundle{directory, law, agent, period, t0, t_end, std::move(c)};
+      return std::move(*out);
     }
   } // namespace
 
@@ -507,36 +490,23 @@ namespace coopmanip
     const std::string sep = dir.back() == '/' ? "" : "/";
     const ArrayFile f(dir + sep + "agent.txt");
     const long version = f.integer("bundle_format", 0, 1 << 20);
-    if (version != 1)
-      f.fail("bundle_format", format("this reader knows bundle_format 1, the file has %ld", version));
-    const std::string law_name = f.choice("law", {"adaptive", "ppc"});
+    if (version != kBundleFormat)
+      f.fail("bundle_format", format("this reader knows bundle_format %d, the file has %ld", kBundleFormat, version));
+    const std::string kind = f.text("law", 1)[0];
     const double period = f.scalar("control_period");
     if (!(period > 0.0 && std::isfinite(period)))
       f.fail("control_period", "must be a positive number of seconds");
     const double t_end = f.scalar("t_end");
     control::AgentContext ctx = agentContext(f, dir + sep + "model.txt", period);
-    if (!(std::isfinite(t_end)
-          && std::abs(ctx.desired->t0 + (ctx.desired->size() - 1) * period - t_end) < period * (1.0 + 1e-9)))
+    const double t0 = ctx.desired ? ctx.desired->t0 : 0.0;
+    if (ctx.desired
+        && !(std::isfinite(t_end)
+             && std::abs(ctx.desired->t0 + (ctx.desired->size() - 1) * period - t_end) < period * (1.0 + 1e-9)))
       f.fail("t_end", format("%.17g s does not end the desired table (%d samples from %.17g s)", t_end,
                              ctx.desired->size(), ctx.desired->t0));
-    if (law_name == "adaptive")
-    {
-      control::AdaptiveController c = adaptiveLaw(f, std::move(ctx));
-      f.checkAllUsed();
-      return makeBundle(dir, BundleLaw::Adaptive, period, t_end, std::move(c));
-    }
-    control::PPCController c = ppcLaw(f, std::move(ctx));
+    const int agent = ctx.index;
+    BundleLaw law = readLaw(f, kind, ctx, control::Laws());
     f.checkAllUsed();
-    return makeBundle(dir, BundleLaw::PPC, period, t_end, std::move(c));
-  }
-
-  control::AdaptiveController loadAdaptiveAgent(const std::string & directory)
-  {
-    return loadAgentBundle(directory).adaptive();
-  }
-
-  control::PPCController loadPPCAgent(const std::string & directory)
-  {
-    return loadAgentBundle(directory).ppc();
+    return AgentBundle{dir, kind, agent, period, t0, t_end, std::move(law)};
   }
 } // namespace coopmanip

@@ -42,39 +42,38 @@ namespace coopmanip
       return best;
     }
 
-    /// J^-1 into data.td.J_inv, refusing redundant arms and (near-)singular configurations
-    /// (Python: _square_inverse, same test and messages).
-    void squareInverse(const ArmModel & arm, ArmData & data, const MatrixXd & J)
-    {
-      if (J.rows() != J.cols())
-        throw SingularConfigurationError(format(
-          "%s: task-space terms need as many joints (%d) as task coordinates (%d); use the "
-          "joint-space terms and nullspace_projector for redundant arms",
-          arm.name.c_str(), arm.nv(), arm.task.dim()));
-      data.lu.compute(J);
-      // LAPACK's getrf (numpy.linalg.inv) reports an exactly zero pivot as singular.
-      const bool singular = (data.lu.matrixLU().diagonal().array() == 0.0).any();
-      double cond = std::numeric_limits<double>::infinity();
-      if (!singular)
-      {
-        // J^-1 = U^-1 L^-1 P, solved in place (lu.inverse() would allocate a temporary).
-        MatrixXd & Ji = data.td.J_inv;
-        Ji.setZero();
-        const auto & perm = data.lu.permutationP().indices();
-        for (Eigen::Index i = 0; i < Ji.cols(); ++i)
-          Ji(perm[i], i) = 1.0;
-        data.lu.matrixLU().template triangularView<Eigen::UnitLower>().solveInPlace(Ji);
-        data.lu.matrixLU().template triangularView<Eigen::Upper>().solveInPlace(Ji);
-        // 1-norm condition number: as telling as the 2-norm one near a singularity.
-        cond = norm1(J) * norm1(data.td.J_inv);
-      }
-      if (!(cond < arm.max_condition))
-        throw SingularConfigurationError(format(
-          "%s: task Jacobian condition number %.3g exceeds %.3g (kinematic singularity); move "
-          "the arm base or the grasp away from it",
-          arm.name.c_str(), cond, arm.max_condition));
-    }
   } // namespace
+
+  void squareInverse(const ArmModel & arm, Eigen::PartialPivLU<MatrixXd> & lu, const MatrixXd & J, MatrixXd & J_inv)
+  {
+    if (J.rows() != J.cols())
+      throw SingularConfigurationError(format(
+        "%s: task-space terms need as many joints (%d) as task coordinates (%d); use the "
+        "joint-space terms and nullspace_projector for redundant arms",
+        arm.name.c_str(), arm.nv(), arm.task.dim()));
+    lu.compute(J);
+    // LAPACK's getrf (numpy.linalg.inv) reports an exactly zero pivot as singular.
+    const bool singular = (lu.matrixLU().diagonal().array() == 0.0).any();
+    double cond = std::numeric_limits<double>::infinity();
+    if (!singular)
+    {
+      // J^-1 = U^-1 L^-1 P, solved in place (lu.inverse() would allocate a temporary).
+      J_inv.setZero();
+      const auto & perm = lu.permutationP().indices();
+      for (Eigen::Index i = 0; i < J_inv.cols(); ++i)
+        J_inv(perm[i], i) = 1.0;
+      lu.matrixLU().template triangularView<Eigen::UnitLower>().solveInPlace(J_inv);
+      lu.matrixLU().template triangularView<Eigen::Upper>().solveInPlace(J_inv);
+      // 1-norm condition number: as telling as the 2-norm one near a singularity.
+      cond = norm1(J) * norm1(J_inv);
+    }
+    if (!(cond < arm.max_condition))
+      throw SingularConfigurationError(format(
+        "%s: task Jacobian condition number %.3g exceeds %.3g (kinematic singularity); move "
+        "the arm base or the grasp away from it",
+        arm.name.c_str(), cond, arm.max_condition));
+  }
+
 
   TaskSpace::TaskSpace(std::string name_, std::vector<int> rows_)
   : name(std::move(name_))
@@ -277,7 +276,7 @@ namespace coopmanip
   {
     TaskDynamics & td = data.td;
     td.J = taskJacobian(arm, data, q);
-    squareInverse(arm, data, td.J);
+    squareInverse(arm, data.lu, td.J, data.td.J_inv);
     arm.task.rowsOf(eeJacobianDot(arm, data, q, v), td.Jdot);
     const MatrixXd & Mq = massMatrix(arm, data, q);
     const MatrixXd & Cq = coriolisMatrix(arm, data, q, v);
@@ -309,7 +308,7 @@ namespace coopmanip
     checkSize(a_r.size(), arm.task.dim(), "a_r");
     TaskDynamics & td = data.td;
     td.J = taskJacobian(arm, data, q);
-    squareInverse(arm, data, td.J);
+    squareInverse(arm, data.lu, td.J, data.td.J_inv);
     arm.task.rowsOf(eeJacobianDot(arm, data, q, v), td.Jdot);
     const MatrixXd & Ji = td.J_inv;
     // qdot_r = J^-1 v_r, qddot_r = J^-1 (a_r - Jdot qdot_r).

@@ -11,7 +11,11 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
-#include "coopmanip/core.hpp"
+#include "coopmanip/arm.hpp"
+#include "coopmanip/disturbances.hpp"
+#include "coopmanip/integrate.hpp"
+#include "coopmanip/plant.hpp"
+#include "coopmanip/serialization.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;

@@ -1,5 +1,5 @@
 // Mirror of coopmanip/sim/runner.py: simulate (see include/coopmanip/loop.hpp).
-// Its own translation unit: it instantiates the four laws' visits but no Pinocchio
+// Its own translation unit: it instantiates the laws' visits (generic over control::Laws) but no Pinocchio
 // algorithm (every Pinocchio call goes through plant.cpp / integrate.cpp / the laws).
 #include "coopmanip/loop.hpp"
 #include "loop_detail.hpp"
@@ -15,85 +15,14 @@ namespace coopmanip
   {
     using control::format;
 
-    template<class Law>
-    struct DataOf;
-    template<>
-    struct DataOf<control::AdaptiveController>
-    {
-      typedef control::AdaptiveControllerData type;
-    };
-    template<>
-    struct DataOf<control::PPCController>
-    {
-      typedef control::PPCControllerData type;
-    };
-    template<>
-    struct DataOf<control::ComputedTorque>
-    {
-      typedef control::ComputedTorqueData type;
-    };
-    template<>
-    struct DataOf<control::GravityCompensation>
-    {
-      typedef control::GravityCompensationData type;
-    };
+    /// The traits of the law `law` is (a const reference to a law of control::Laws).
+    template<typename LawRef>
+    using TraitsOf = control::LawTraits<std::decay_t<LawRef>>;
 
-    // --- the laws' outputs: tau, then the Python ControlOutput.internals -----------------
-    // Same names, sizes and order as coopmanip_core._laws.output_layout (the Python glue
-    // compares the two layouts before a run).
-
-    template<typename F>
-    void outputs(const control::AdaptiveControllerData & d, F && f)
-    {
-      f("e_p", d.e_p.data(), 3);
-      f("e_zeta", d.e_zeta.data(), 4);
-      f("e_vf", d.e_vf.data(), d.e_vf.size());
-      f("u", d.u.data(), d.u.size());
-      f("theta_hat", d.theta_hat.data(), d.theta_hat.size());
-      f("theta_O_hat", d.theta_O_hat.data(), 10);
-      f("d_hat", d.d_hat.data(), d.d_hat.size());
-      f("d_O_hat", d.d_O_hat.data(), d.d_O_hat.size());
-    }
-
-    template<typename F>
-    void outputs(const control::PPCControllerData & d, F && f)
-    {
-      f("e_s", d.e_s.data(), d.e_s.size());
-      f("rho_s", d.rho_s.data(), d.rho_s.size());
-      f("e_v", d.e_v.data(), d.e_v.size());
-      f("rho_v", d.rho_v.data(), d.rho_v.size());
-      f("v_r", d.v_r.data(), d.v_r.size());
-      f("u", d.u.data(), d.u.size());
-    }
-
-    /// max |e| / rho of the law's funnels into (pose, velocity); NaN for laws without funnels.
-    void funnelRatios(const control::PPCControllerData & d, double & pose, double & velocity)
-    {
-      pose = (d.e_s.cwiseAbs().array() / d.rho_s.array()).maxCoeff();
-      velocity = (d.e_v.cwiseAbs().array() / d.rho_v.array()).maxCoeff();
-    }
-    template<typename D>
-    void funnelRatios(const D &, double & pose, double & velocity)
-    {
-      pose = velocity = std::numeric_limits<double>::quiet_NaN();
-    }
     void keepMax(double & m, double r)
     {
       if (!std::isnan(r))
         m = std::isnan(m) ? r : std::max(m, r);
-    }
-
-    template<typename F>
-    void outputs(const control::ComputedTorqueData & d, F && f)
-    {
-      f("e", d.e.data(), 6);
-      f("u", d.u.data(), d.u.size());
-    }
-
-    template<typename F>
-    void outputs(const control::GravityCompensationData & d, F && f)
-    {
-      f("u", d.u.data(), d.u.size());
     }
 
     const ArmModel & lawArm(const AgentLaw & law)
@@ -207,8 +136,8 @@ namespace coopmanip
       bool finite = true;
       std::visit(
         [&](const auto & law) {
-          typedef typename DataOf<std::decay_t<decltype(law)>>::type Data;
-          Data & ld = std::get<Data>(a.law_data);
+          typedef TraitsOf<decltype(law)> Traits;
+          typename Traits::Data & ld = std::get<typename Traits::Data>(a.law_data);
           if (start && !control::initialize(law, ld, t, a.qm, a.dqm))
           {
             stop = &ld.stop;
@@ -228,11 +157,11 @@ namespace coopmanip
           if (!record)
             return;
           double rs, rv;
-          funnelRatios(ld, rs, rv);
+          Traits::funnelRatios(ld.out, rs, rv);
           keepMax(a.funnel_ratio_max, rs);
           keepMax(a.velocity_funnel_ratio_max, rv);
           double * o = a.internals.data();
-          outputs(ld, [&](const char *, const double * x, Eigen::Index n) {
+          Traits::visitOutputs(ld.out, [&](const char *, const double * x, Eigen::Index n) {
             std::copy(x, x + n, o);
             o += n;
           });
@@ -288,65 +217,19 @@ namespace coopmanip
       return true;
     }
 
-    // --- the laws' continuous states (AdaptiveController.law_state / rate / set_law_state) ---
+    // --- the laws' continuous states (law_state / rate / set_law_state of coopmanip.control.base) ---
 
-    Eigen::Index stateSize(const control::AdaptiveControllerData & d)
+    /// Copy the blocks of `state` to x (to_x) or x into them, in the order of the law's state.
+    template<typename Traits>
+    void copyState(typename Traits::State & state, double * x, bool to_x)
     {
-      return d.theta_i.size() + 10 + d.d_i.size() + d.d_O.size();
-    }
-    template<typename D>
-    Eigen::Index stateSize(const D &)
-    {
-      return 0;
-    }
-
-    void getState(const control::AdaptiveControllerData & d, double * x)
-    {
-      x = std::copy(d.theta_i.data(), d.theta_i.data() + d.theta_i.size(), x);
-      x = std::copy(d.theta_O.data(), d.theta_O.data() + 10, x);
-      x = std::copy(d.d_i.data(), d.d_i.data() + d.d_i.size(), x);
-      std::copy(d.d_O.data(), d.d_O.data() + d.d_O.size(), x);
-    }
-    template<typename D>
-    void getState(const D &, double *)
-    {
-    }
-
-    /// The rates of the last step: AdaptiveController.rate's dx/dt.
-    void getRate(const control::AdaptiveControllerData & d, double * x)
-    {
-      x = std::copy(d.dtheta_i.data(), d.dtheta_i.data() + d.dtheta_i.size(), x);
-      x = std::copy(d.dtheta_O.data(), d.dtheta_O.data() + 10, x);
-      x = std::copy(d.dd_i.data(), d.dd_i.data() + d.dd_i.size(), x);
-      std::copy(d.dd_O.data(), d.dd_O.data() + d.dd_O.size(), x);
-    }
-    template<typename D>
-    void getRate(const D &, double *)
-    {
-    }
-
-    /// Take x as the state, no Euler step pending; `project`: inside the boxes (set_law_state).
-    void setState(const control::AdaptiveController & c, control::AdaptiveControllerData & d, const double * x,
-                  bool project)
-    {
-      d.theta_i = Eigen::Map<const VectorXd>(x, d.theta_i.size());
-      x += d.theta_i.size();
-      d.theta_O = Eigen::Map<const Eigen::Matrix<double, 10, 1>>(x);
-      x += 10;
-      d.d_i = Eigen::Map<const VectorXd>(x, d.d_i.size());
-      x += d.d_i.size();
-      d.d_O = Eigen::Map<const VectorXd>(x, d.d_O.size());
-      d.has_pending = false;
-      const control::AdaptiveGains & g = c.gains;
-      if (project && g.has_projection)
-      {
-        d.theta_i = d.theta_i.cwiseMax(g.lo_i).cwiseMin(g.hi_i);
-        d.theta_O = d.theta_O.cwiseMax(g.lo_O).cwiseMin(g.hi_O);
-      }
-    }
-    template<typename L, typename D>
-    void setState(const L &, D &, const double *, bool)
-    {
+      Traits::visitState(state, [&](const char *, double * block, Eigen::Index n) {
+        if (to_x)
+          std::copy(block, block + n, x);
+        else
+          std::copy(x, x + n, block);
+        x += n;
+      });
     }
 
     template<typename F>
@@ -354,11 +237,17 @@ namespace coopmanip
     {
       LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
       std::visit(
-        [&](const auto & law) {
-          typedef typename DataOf<std::decay_t<decltype(law)>>::type Data;
-          f(law, std::get<Data>(a.law_data));
-        },
+        [&](const auto & law) { f(law, std::get<typename TraitsOf<decltype(law)>::Data>(a.law_data)); },
         m.agents[static_cast<std::size_t>(i)]);
+    }
+
+    /// Agent i's law takes x as its state (no step pending); `project`: an accepted point.
+    void setState(const LoopModel & m, LoopData & d, int i, const double * x, bool project)
+    {
+      visitLaw(m, d, i, [&](const auto & law, auto & ld) {
+        copyState<TraitsOf<decltype(law)>>(ld.state, const_cast<double *>(x), false);
+        control::stateSet(law, ld, project);
+      });
     }
   } // namespace
 
@@ -367,18 +256,20 @@ namespace coopmanip
     Eigen::Index lawStateSize(const LoopModel & m, LoopData & d, int i)
     {
       Eigen::Index n = 0;
-      visitLaw(m, d, i, [&](const auto &, const auto & ld) { n = stateSize(ld); });
+      visitLaw(m, d, i, [&](const auto & law, auto & ld) {
+        TraitsOf<decltype(law)>::visitState(ld.state, [&](const char *, double *, Eigen::Index k) { n += k; });
+      });
       return n;
     }
 
     void getLawState(const LoopModel & m, LoopData & d, int i, double * x)
     {
-      visitLaw(m, d, i, [&](const auto &, const auto & ld) { getState(ld, x); });
+      visitLaw(m, d, i, [&](const auto & law, auto & ld) { copyState<TraitsOf<decltype(law)>>(ld.state, x, true); });
     }
 
     void setLawState(const LoopModel & m, LoopData & d, int i, const double * x)
     {
-      visitLaw(m, d, i, [&](const auto & law, auto & ld) { setState(law, ld, x, true); });
+      setState(m, d, i, x, true);
     }
 
     bool evaluateAgents(const LoopModel & m, LoopData & d, double t, const VectorXd & q,
@@ -399,10 +290,11 @@ namespace coopmanip
         a.qm = q.segment(p.q_start[ii], p.arms[ii].nq());
         a.dqm = v.segment(p.v_start[ii], p.arms[ii].nv());
         if (!start)
-          visitLaw(m, d, i, [&](const auto & law, auto & ld) { setState(law, ld, x + off, false); });
+          setState(m, d, i, x + off, false);
         if (!callAgent(m, d, i, t, start, record))
           return false;
-        visitLaw(m, d, i, [&](const auto &, const auto & ld) { getRate(ld, xdot + off); });
+        visitLaw(m, d, i,
+                 [&](const auto & law, auto & ld) { copyState<TraitsOf<decltype(law)>>(ld.rate, xdot + off, true); });
       }
       return true;
     }
@@ -684,10 +576,10 @@ namespace coopmanip
       std::unique_ptr<LoopAgent> a(new LoopAgent);
       std::visit(
         [&](const auto & law) {
-          typedef typename DataOf<std::decay_t<decltype(law)>>::type Data;
-          a->law_data.template emplace<Data>(law);
+          typedef TraitsOf<decltype(law)> Traits;
+          typename Traits::Data & ld = a->law_data.template emplace<typename Traits::Data>(law);
           std::vector<std::pair<std::string, int>> layout;
-          outputs(std::get<Data>(a->law_data), [&](const char * name, const double *, Eigen::Index n) {
+          Traits::visitOutputs(ld.out, [&](const char * name, const double *, Eigen::Index n) {
             layout.emplace_back(name, static_cast<int>(n));
           });
           output_layouts.push_back(std::move(layout));

@@ -1,14 +1,15 @@
 // Thin nanobind bindings of the sampled-data loop (module coopmanip_core._loop).
 //
-// PlantModel, Forcing (module _core) and the four laws (module _laws) are the types those
+// PlantModel, Forcing (module _core) and the laws (module _laws) are the types those
 // modules bind; both are imported first (nanobind shares types between the extension
 // modules of one interpreter). The Python glue is coopmanip_core/loop.py (class Loop) and,
-// from coopmanip's own objects, coopmanip/sim/compiled.py.
+// from coopmanip's own objects, coopmanip/sim/compiled/loop.py.
 //
 //   model = LoopModel(plant, laws, disturbances, distribution0, dt=..., ...)
 //   data = LoopData(model, q0, v0)
 //   ended = run(model, data, n)        # at most n steps, the GIL released meanwhile
 //   set_noise(model, data, first, rows); logs(data); data.events; data.status
+#include <optional>
 #include <tuple>
 
 #include <nanobind/nanobind.h>
@@ -35,20 +36,21 @@ namespace
     throw std::invalid_argument("failure mode '" + s + "': use limp or release");
   }
 
-  AgentLaw lawFromPython(const nb::handle & o, std::size_t i)
+  /// The law `o` is, when it is one of L..., else a TypeError naming the laws.
+  template<typename... L>
+  AgentLaw lawFromPython(const nb::handle & o, std::size_t i, control::LawList<L...>)
   {
-    if (nb::isinstance<control::AdaptiveController>(o))
-      return AgentLaw(nb::cast<const control::AdaptiveController &>(o));
-    if (nb::isinstance<control::PPCController>(o))
-      return AgentLaw(nb::cast<const control::PPCController &>(o));
-    if (nb::isinstance<control::ComputedTorque>(o))
-      return AgentLaw(nb::cast<const control::ComputedTorque &>(o));
-    if (nb::isinstance<control::GravityCompensation>(o))
-      return AgentLaw(nb::cast<const control::GravityCompensation &>(o));
-    throw nb::type_error(("Loop: agent " + std::to_string(i) + ": a law of coopmanip_core._laws is needed "
-                          "(AdaptiveController, PPCController, ComputedTorque or GravityCompensation), got "
-                          + std::string(nb::type_name(o.type()).c_str()))
-                           .c_str());
+    std::optional<AgentLaw> out;
+    const bool found = ((nb::isinstance<L>(o) ? (out.emplace(nb::cast<const L &>(o)), true) : false) || ...);
+    if (!found)
+    {
+      std::string names;
+      ((names += (names.empty() ? "" : ", ") + std::string(control::LawTraits<L>::name)), ...);
+      throw nb::type_error(("Loop: agent " + std::to_string(i) + ": a law of coopmanip_core._laws is needed ("
+                            + names + "), got " + std::string(nb::type_name(o.type()).c_str()))
+                             .c_str());
+    }
+    return std::move(*out);
   }
 
   nb::object eventValue(const LoopEvent & e)
@@ -61,7 +63,7 @@ NB_MODULE(_loop, m)
 {
   m.doc() = "coopmanip C++ core: the whole sampled-data loop (mirror of coopmanip.sim.runner.simulate)";
   nb::module_::import_("coopmanip_core._core");  // PlantModel, Forcing
-  nb::module_::import_("coopmanip_core._laws");  // the four laws
+  nb::module_::import_("coopmanip_core._laws");  // the laws
 
   nb::class_<LoopEvent>(m, "LoopEvent", "One event of the run (coopmanip.io.results.Event's fields).")
     .def_ro("time", &LoopEvent::time)
@@ -84,7 +86,7 @@ NB_MODULE(_loop, m)
         std::vector<AgentLaw> agents;
         agents.reserve(laws.size());
         for (std::size_t i = 0; i < laws.size(); ++i)
-          agents.push_back(lawFromPython(laws[i], i));
+          agents.push_back(lawFromPython(laws[i], i, control::Laws()));
         LoopSettings s;
         s.dt = dt;
         s.control_every = control_every;

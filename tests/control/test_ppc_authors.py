@@ -279,7 +279,7 @@ def test_authors_scenario_is_built_in_with_the_authors_numbers():
     assert np.allclose(rho_s, [0.1, 0.1, 1.0]) and np.allclose(rho_v, [30.0, 30.0, 50.0])
     assert np.allclose(c0.rho(1e6)[0], [0.02, 0.02, 0.1]) and np.allclose(c0.rho(1e6)[1], [22.0, 22.0, 30.0])
     assert rs.distribution.method == "equal"
-    assert rs.config.implementation == "python" and rs.config.control_every() * rs.config.dt == pytest.approx(1 / 120)
+    assert rs.config.implementation == "python" and rs.config.control_period == pytest.approx(1 / 120)
     # The desired z starts at the initial pose and the arms stand 0.603 m apart.
     assert rs.trajectory.sample(0.0).p == pytest.approx(rs.X_WO0.translation, abs=1e-12)
     assert rs.arms[1].X_WB.translation[0] == 0.603

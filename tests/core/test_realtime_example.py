@@ -85,10 +85,10 @@ def record_and_export(name: str, duration: float, d):
     )
     assert res.status == "completed", res.status
     rows, tau = np.array(rec.rows), np.array(rec.tau)
-    assert len(rows) == -(-config.n_steps // config.control_every())
+    assert len(rows) == -(-config.n_steps // config.control_every)
     np.testing.assert_array_equal(rec.init, rows[0])  # initialized with the first reading
 
-    period = config.control_every() * config.dt
+    period = config.control_period
     t_end = max(config.n_steps - 1, 0) * config.dt  # the last control instant (as the compiled loop)
     fresh = build_run(scn, text).controllers[AGENT]  # a second, unstepped controller
     bundle = core.export_agent_bundle(fresh, d / "bundle", period, t_end)

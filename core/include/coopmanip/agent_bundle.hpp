@@ -1,18 +1,19 @@
 // Agent bundles: one agent's control law, saved to a directory by Python
-// (coopmanip_core.export_agent_bundle) and loaded here without Python, for a user's own
-// C++ real-time loop. The loaded law is the description the laws of
-// coopmanip/control/*.hpp take (control::AdaptiveController or control::PPCController),
-// identical to what coopmanip_core.agents.compile_controller builds from the same Python
-// controller: use it as
+// (coopmanip.sim.compiled.export_agent_bundle, `coopmanip export-bundle`) and loaded here
+// without Python, for a user's own C++ real-time loop. The loaded law is any compiled law of
+// coopmanip/control/ (control::Laws), identical to what coopmanip.sim.compiled builds from
+// the same Python controller: use it as
 //
 //   coopmanip::AgentBundle b = coopmanip::loadAgentBundle("bundle/agent0");
-//   const coopmanip::control::AdaptiveController & law = b.adaptive();
-//   coopmanip::control::AdaptiveControllerData data = law.createData();   // allocates, once
-//   coopmanip::control::initialize(law, data, t0, q0, dq0);
-//   every control instant t = t0 + k T (the bundle's grid):
-//     if (!coopmanip::control::step(law, data, t, q, dq)) -> data.stop says why
-//     data.tau: the joint torques (no heap allocation once data exists)
+//   std::visit([&](const auto & law) {
+//     auto data = law.createData();                  // allocates, once
+//     coopmanip::control::initialize(law, data, t0, q0, dq0);
+//     every control instant t = t0 + k T (the bundle's grid):
+//       if (!coopmanip::control::step(law, data, t, q, dq)) -> data.stop says why
+//       data.tau: the joint torques (no heap allocation once data exists)
+//   }, b.law);
 //
+// or, knowing the law: `const control::AdaptiveController & law = b.get<control::AdaptiveController>();`.
 // The agent sees only (t, q_i, qdot_i); t must lie on the bundle's control grid
 // t0 + k control_period, t <= t_end (std::out_of_range otherwise).
 //
@@ -22,7 +23,7 @@
 //               placement folded in, armature included), loaded with modelFromString
 //   agent.txt   the named numeric arrays below
 //
-// ## agent.txt format (version 1)
+// ## agent.txt format (version 2)
 //
 // One field per line; blank lines and lines starting with '#' are ignored. Tokens are
 // separated by blanks.
@@ -33,14 +34,14 @@
 // Numbers are decimal (std::from_chars, locale-independent), "inf", "-inf" and "nan"
 // included; the Python writer writes repr(float), which round-trips every double exactly,
 // so the C++ law gets bit-identical data. A vector of n may be written n x 1 or 1 x n.
-// Every field must be known, appear once and have the size given here (k = task
-// dimension = length of task_rows, p = 10 * bodies + nv = the arm's parameter count,
-// n = desired-table samples, E = load-distribution epochs); errors name the file, the line
-// and the field (BundleError).
+// Every field must be known, appear once and have its size (k = task dimension = length
+// of task_rows, p = 10 * bodies + nv = the arm's parameter count, n = desired-table
+// samples, E = load-distribution epochs); errors name the file, the line and the field
+// (BundleError).
 //
 // Every bundle:
-//   bundle_format 1 1 1                  the format version (1)
-//   law text adaptive|ppc
+//   bundle_format 1 1 2                  the format version (2)
+//   law text KIND                        the law's controller.kind (adaptive, ppc, ...)
 //   agent 1 1 i                          the agent index
 //   arm_name text NAME                   the arm's name (messages only)
 //   task_name text spatial|planar_xz_pitch|...
@@ -58,26 +59,18 @@
 //   desired_p n 3, desired_R n 9 (row-major), desired_quat n 4 (scalar-first, w >= 0),
 //   desired_eta n 3, desired_eta_dot n 3, desired_v n 6, desired_a n 6
 //                                        trajectory.sample(t_k) (DesiredState fields)
+//                                        (absent for a law that needs no trajectory)
 //   epoch_start E 1                      s, announced-failure epochs; the first is -inf
 //   epoch_B E 36                         B_i per epoch (6x6 row-major, object axes)
 //   epoch_internal_O E 6                 optional: the internal-wrench term per epoch
 //                                        (object axes); absent when none was asked for
-// adaptive (control::AdaptiveController; square arms only):
-//   k_p 1 3, k_zeta 1 3, K_v 1 k, gamma_i 1 1, gamma_O 1 1, beta_i 1 1, beta_O 1 1
-//   error text quaternion|unwinding_free
-//   quaternion_sign text nearest|canonical
-//   delta 1 4                            optional: PaperDelta omega_i phase_i omega_O phase_O
-//   delta_object_norm text pose|pose_rate   with delta
-//   projection_lo_i 1 p, projection_hi_i 1 p, projection_lo_O 1 10, projection_hi_O 1 10
-//                                        optional, all four or none: the projection boxes
-//   theta_i0 1 p, theta_O0 1 10          initial estimates
-// ppc (control::PPCController):
-//   g_s 1 1, g_v 1 1
-//   funnels_s k 3, funnels_v k 3         per task coordinate: value decay rho_inf
-//   funnels_s_start text W_1 .. W_k, funnels_v_start text W_1 .. W_k   given|abs|norm
-//   k_posture 1 1, k_damping 1 1         null-space posture term (redundant arms)
-//   theta_bar 1 1                        max |theta_d| over the pitch horizon
-//   q_posture 1 nq                       redundant arms (0 0 for square arms)
+// and the law's parameters (its gains and offline data), each under its name in the law's
+// Python declaration (LawSchema; `coopmanip laws` and docs/controllers.md list them):
+//   a number                NAME 1 1 x
+//   a vector of n           NAME 1 n x_1 ... x_n     (n of the declared size; absent when optional and unset)
+//   a choice                NAME text WORD
+//   funnels (k of them)     NAME k 3 (value decay rho_inf per row) and NAME_start text W_1 .. W_k
+//   a flag                  NAME 1 1 0|1
 #pragma once
 
 #include <map>
@@ -86,8 +79,7 @@
 #include <variant>
 #include <vector>
 
-#include "coopmanip/control/adaptive.hpp"
-#include "coopmanip/control/ppc.hpp"
+#include "coopmanip/control/law_list.hpp"
 
 namespace coopmanip
 {
@@ -156,35 +148,31 @@ namespace coopmanip
     mutable std::vector<bool> used_;
   };
 
-  enum class BundleLaw
-  {
-    Adaptive,
-    PPC,
-  };
+  /// Any compiled law (control::Laws).
+  typedef control::LawVariants<control::Laws>::Law BundleLaw;
 
-  /// A loaded agent bundle: the law description and the grid its table covers.
+  /// A loaded agent bundle: the law and the grid its table covers.
   struct AgentBundle
   {
     std::string directory;
-    BundleLaw law;
+    std::string kind;       ///< the law's controller.kind
     int agent;              ///< the agent index
     double control_period;  ///< s
-    double t0, t_end;       ///< s, first and last time of the desired table
-    std::variant<control::AdaptiveController, control::PPCController> controller;
+    double t0, t_end;       ///< s, first and last time of the desired table (0 without one)
+    BundleLaw law;
 
-    /// The adaptive law (BundleError when the bundle holds another law).
-    const control::AdaptiveController & adaptive() const;
-    /// The PPC law (BundleError when the bundle holds another law).
-    const control::PPCController & ppc() const;
+    /// The law as `L` (BundleError when the bundle holds another law).
+    template<typename L>
+    const L & get() const
+    {
+      if (const L * l = std::get_if<L>(&law))
+        return *l;
+      throw BundleError(directory, "law", directory + ": the bundle holds the " + kind + " law, not the "
+                                            + control::LawTraits<L>::kind + " law");
+    }
   };
 
   /// Reads `directory`/model.txt and `directory`/agent.txt (format above). Throws
   /// BundleError on any bad input, including sizes the law's constructor refuses.
   AgentBundle loadAgentBundle(const std::string & directory);
-
-  /// loadAgentBundle(directory).adaptive() / .ppc().
-  control::AdaptiveController loadAdaptiveAgent(const std::string & directory);
-  control::PPCController loadPPCAgent(const std::string & directory);
-
-  const char * bundleLawName(BundleLaw law);
 } // namespace coopmanip

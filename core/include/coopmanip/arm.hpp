@@ -129,6 +129,12 @@ namespace coopmanip
   /// P J_WE_W (k x nv) with the arm's task selection P.
   const MatrixXd & taskJacobian(const ArmModel & arm, ArmData & data, const VectorXd & q);
 
+  /// J^-1 into J_inv through `lu` (its factorization of J), refusing redundant arms and
+  /// (near-)singular configurations: SingularConfigurationError when the 1-norm condition
+  /// number reaches arm.max_condition (Python: models/arm.py _square_inverse, same test and
+  /// messages). No allocation once lu and J_inv have J's size.
+  void squareInverse(const ArmModel & arm, Eigen::PartialPivLU<MatrixXd> & lu, const MatrixXd & J, MatrixXd & J_inv);
+
   /// Task-space M_i, C_i, g_i at (q, v); throws SingularConfigurationError on singular
   /// or redundant arms (1-norm condition number >= max_condition).
   const TaskDynamics &

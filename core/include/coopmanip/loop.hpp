@@ -36,26 +36,15 @@
 #include <vector>
 
 #include "coopmanip/integrate.hpp"
-#include "coopmanip/control/laws.hpp"
+#include "coopmanip/control/law_list.hpp"
 
 namespace coopmanip
 {
-  /// One agent's law: the four laws of coopmanip.control.
-  typedef std::variant<
-    control::AdaptiveController,
-    control::PPCController,
-    control::ComputedTorque,
-    control::GravityCompensation>
-    AgentLaw;
+  /// One agent's law: any compiled law of coopmanip.control (control::Laws, law_list.hpp).
+  typedef control::LawVariants<control::Laws>::Law AgentLaw;
 
   /// The law's state and scratch (monostate only before construction).
-  typedef std::variant<
-    std::monostate,
-    control::AdaptiveControllerData,
-    control::PPCControllerData,
-    control::ComputedTorqueData,
-    control::GravityCompensationData>
-    AgentLawData;
+  typedef control::LawVariants<control::Laws>::Data AgentLawData;
 
   /// Row-major (T, n) logs: numpy's layout.
   typedef Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> RowMatrixXd;

@@ -7,14 +7,12 @@ namespace coopmanip
 {
   namespace control
   {
-    AdaptiveController::AdaptiveController(AgentContext ctx_, AdaptiveGains gains_, VectorXd theta_i0_,
-                                           const Eigen::Matrix<double, 10, 1> & theta_O0_)
+    AdaptiveController::AdaptiveController(AgentContext ctx_, AdaptiveControllerParams params_)
     : ctx(std::move(ctx_))
-    , gains(std::move(gains_))
-    , theta_i0(std::move(theta_i0_))
-    , theta_O0(theta_O0_)
+    , params(std::move(params_))
     {
       const ArmModel & arm = ctx.arm;
+      const AdaptiveControllerParams & p = params;
       const int k = arm.task.dim();
       if (arm.isRedundant())
         throw std::invalid_argument(format(
@@ -24,15 +22,20 @@ namespace coopmanip
       if (!ctx.desired)
         throw std::invalid_argument(
           format("agent %d: the adaptive controller needs a desired trajectory", ctx.index));
-      if (theta_i0.size() != arm.nparams())
+      if (p.theta_i0.size() != arm.nparams())
         throw std::invalid_argument(format(
-          "agent %d: theta_i0 has %ld entries, the arm has %d parameters", ctx.index, long(theta_i0.size()),
+          "agent %d: theta_i0 has %ld entries, the arm has %d parameters", ctx.index, long(p.theta_i0.size()),
           arm.nparams()));
-      if (gains.K_v.size() != k)
+      if (p.K_v.size() != k)
         throw std::invalid_argument(format("agent %d: K_v needs %d entries (one per task coordinate)", ctx.index, k));
-      if (gains.has_projection
-          && (gains.lo_i.size() != arm.nparams() || gains.hi_i.size() != arm.nparams() || gains.lo_O.size() != 10
-              || gains.hi_O.size() != 10))
+      const int boxes = int(p.has_projection_lo_i) + int(p.has_projection_hi_i) + int(p.has_projection_lo_O)
+                        + int(p.has_projection_hi_O);
+      if (boxes != 0 && boxes != 4)
+        throw std::invalid_argument(
+          format("agent %d: the projection needs all four bounds (theta_i and theta_O, lower and upper) or none",
+                 ctx.index));
+      has_projection = boxes == 4;
+      if (has_projection && (p.projection_lo_i.size() != arm.nparams() || p.projection_hi_i.size() != arm.nparams()))
         throw std::invalid_argument(format(
           "agent %d: projection boxes need %d (theta_i) and 10 (theta_O) bounds", ctx.index, arm.nparams()));
     }
@@ -47,24 +50,24 @@ namespace coopmanip
     , regressor(c.ctx.arm)
     {
       const int k = c.ctx.dim(), n = c.ctx.arm.nv(), p = c.ctx.arm.nparams();
-      const int kd = c.gains.has_delta ? k : 0;
-      theta_i = c.theta_i0;
-      theta_O = c.theta_O0;
-      d_i = VectorXd::Zero(kd);
-      d_O = VectorXd::Zero(kd);
-      dtheta_i = VectorXd::Zero(p);
-      dtheta_O.setZero();
-      dd_i = VectorXd::Zero(kd);
-      dd_O = VectorXd::Zero(kd);
+      const int kd = c.params.has_delta_paper ? k : 0;
+      state.theta_i = c.params.theta_i0;
+      state.theta_O = c.params.theta_O0;
+      state.d_i = VectorXd::Zero(kd);
+      state.d_O = VectorXd::Zero(kd);
+      rate.theta_i = VectorXd::Zero(p);
+      rate.theta_O.setZero();
+      rate.d_i = VectorXd::Zero(kd);
+      rate.d_O = VectorXd::Zero(kd);
       tau = VectorXd::Zero(n);
-      e_p.setZero();
-      e_zeta.setZero();
-      e_vf = VectorXd::Zero(k);
-      u = VectorXd::Zero(k);
-      theta_hat = VectorXd::Zero(p);
-      theta_O_hat.setZero();
-      d_hat = VectorXd::Zero(kd);
-      d_O_hat = VectorXd::Zero(kd);
+      out.e_p.setZero();
+      out.e_zeta.setZero();
+      out.e_vf = VectorXd::Zero(k);
+      out.u = VectorXd::Zero(k);
+      out.theta_hat = VectorXd::Zero(p);
+      out.theta_O_hat.setZero();
+      out.d_hat = VectorXd::Zero(kd);
+      out.d_O_hat = VectorXd::Zero(kd);
       e6.setZero();
       v_f.setZero();
       vd_f.setZero();
@@ -88,13 +91,30 @@ namespace coopmanip
       initialize(c, *this, 0.0, VectorXd::Zero(c.ctx.arm.nq()), VectorXd::Zero(n));
     }
 
+    void projectState(const AdaptiveController & c, AdaptiveControllerData & d)
+    {
+      // np.clip = min(max(x, lo), hi)
+      if (!c.has_projection)
+        return;
+      const AdaptiveControllerParams & g = c.params;
+      d.state.theta_i = d.state.theta_i.cwiseMax(g.projection_lo_i).cwiseMin(g.projection_hi_i);
+      d.state.theta_O = d.state.theta_O.cwiseMax(g.projection_lo_O).cwiseMin(g.projection_hi_O);
+    }
+
+    void stateSet(const AdaptiveController & c, AdaptiveControllerData & d, bool project)
+    {
+      d.has_pending = false;
+      if (project)
+        projectState(c, d);
+    }
+
     bool initialize(const AdaptiveController & c, AdaptiveControllerData & d, double /*t0*/,
                     const Eigen::Ref<const VectorXd> & /*q0*/, const Eigen::Ref<const VectorXd> & /*dq0*/)
     {
-      d.theta_i = c.theta_i0;
-      d.theta_O = c.theta_O0;
-      d.d_i.setZero();
-      d.d_O.setZero();
+      d.state.theta_i = c.params.theta_i0;
+      d.state.theta_O = c.params.theta_O0;
+      d.state.d_i.setZero();
+      d.state.d_O.setZero();
       d.zO.reset();
       d.zd.reset();
       d.has_pending = false;
@@ -111,16 +131,11 @@ namespace coopmanip
         if (!d.has_pending)
           return;
         const double h = t - d.pending_t;
-        d.theta_i += h * d.dtheta_i;
-        d.theta_O += h * d.dtheta_O;
-        d.d_i += h * d.dd_i;
-        d.d_O += h * d.dd_O;
-        const AdaptiveGains & g = c.gains;
-        if (g.has_projection)
-        {
-          d.theta_i = d.theta_i.cwiseMax(g.lo_i).cwiseMin(g.hi_i);
-          d.theta_O = d.theta_O.cwiseMax(g.lo_O).cwiseMin(g.hi_O);
-        }
+        d.state.theta_i += h * d.rate.theta_i;
+        d.state.theta_O += h * d.rate.theta_O;
+        d.state.d_i += h * d.rate.d_i;
+        d.state.d_O += h * d.rate.d_O;
+        projectState(c, d);
       }
     } // namespace
 
@@ -130,7 +145,7 @@ namespace coopmanip
       const AgentContext & ctx = c.ctx;
       const ArmModel & arm = ctx.arm;
       const TaskSpace & P = arm.task;
-      const AdaptiveGains & g = c.gains;
+      const AdaptiveControllerParams & g = c.params;
       const int k = P.dim();
       d.stop.clear();
       // Python integrates first, then observes; the observation does not depend on the
@@ -145,37 +160,37 @@ namespace coopmanip
       // quaternion tracks
       const Vector4d & z_d = d.zd.update(ds.quat);
       const Vector4d zO_new = quatFromMatrix(R);
-      const Vector4d & z_O = (!d.zO.set && g.quaternion_sign == QuaternionSign::Nearest)
+      const Vector4d & z_O = (!d.zO.set && g.quaternion_sign == AdaptiveQuaternionSign::Nearest)
                                ? d.zO.update(zO_new, &z_d)
                                : d.zO.update(zO_new);
 
       // reference_velocity: (e6, v_f, vdot_f, e_zeta)
-      d.e_zeta = quaternionError(z_d, z_O);
-      d.e_p = p_O - ds.p;
+      d.out.e_zeta = quaternionError(z_d, z_O);
+      d.out.e_p = p_O - ds.p;
       const Vector3d omega_O = o.v_O.tail<3>();
-      const Vector4d e_rate = quaternionErrorRate(d.e_zeta, omega_O, ds.v.tail<3>());
+      const Vector4d e_rate = quaternionErrorRate(d.out.e_zeta, omega_O, ds.v.tail<3>());
       Vector3d s, sd;
       if (g.error == AdaptiveError::Quaternion)
       {
-        s = d.e_zeta.tail<3>();
+        s = d.out.e_zeta.tail<3>();
         sd = e_rate.tail<3>();
       }
       else
       {
-        s = d.e_zeta[0] * d.e_zeta.tail<3>();
-        sd = e_rate[0] * d.e_zeta.tail<3>() + d.e_zeta[0] * e_rate.tail<3>();
+        s = d.out.e_zeta[0] * d.out.e_zeta.tail<3>();
+        sd = e_rate[0] * d.out.e_zeta.tail<3>() + d.out.e_zeta[0] * e_rate.tail<3>();
       }
-      d.v_f.head<3>() = ds.v.head<3>() - g.k_p.cwiseProduct(d.e_p);
+      d.v_f.head<3>() = ds.v.head<3>() - g.k_p.cwiseProduct(d.out.e_p);
       d.v_f.tail<3>() = ds.v.tail<3>() + g.k_zeta.cwiseProduct(s);
       const Vector3d dv_lin = o.v_O.head<3>() - ds.v.head<3>();
       d.vd_f.head<3>() = ds.a.head<3>() - g.k_p.cwiseProduct(dv_lin);
       d.vd_f.tail<3>() = ds.a.tail<3>() + g.k_zeta.cwiseProduct(sd);
-      d.e6.head<3>() = d.e_p;
+      d.e6.head<3>() = d.out.e_p;
       d.e6.tail<3>() = -s;
 
       // task-space references
       d.tmp6 = o.v_O - d.v_f;
-      taskVec(P, d.tmp6, d.e_vf);
+      taskVec(P, d.tmp6, d.out.e_vf);
       d.tmp6.noalias() = o.J_O * d.v_f;
       taskVec(P, d.tmp6, d.v_ri);
       d.tmp6.noalias() = o.J_O * d.vd_f;
@@ -201,12 +216,12 @@ namespace coopmanip
         d.Y_O.row(r) = d.Y_O6.row(P.rows[static_cast<std::size_t>(r)]);
 
       // disturbance regressors (diagonals)
-      if (g.has_delta)
+      if (g.has_delta_paper)
       {
-        paperDeltaAgent(t, o.q, o.dq, g.delta.omega_i, g.delta.phase_i, d.delta_i);
-        const double xn = objectPoseNorm(P, p_O, R, o.v_O, g.delta.object_norm);
+        paperDeltaAgent(t, o.q, o.dq, g.delta_paper[0], g.delta_paper[1], d.delta_i);
+        const double xn = objectPoseNorm(P, p_O, R, o.v_O, g.delta_object_norm);
         taskVec(P, o.v_O, d.tmp_k);
-        const double sO = xn * std::sin(g.delta.omega_O * t + g.delta.phase_O);
+        const double sO = xn * std::sin(g.delta_paper[2] * t + g.delta_paper[3]);
         d.delta_O = (sO + d.tmp_k.array()).matrix();
       }
 
@@ -216,52 +231,52 @@ namespace coopmanip
       // bracket = -e + Y_O theta_O + delta_O d_O - K_v e_vf
       taskVec(P, d.e6, d.tmp_k);
       d.bracket = -d.tmp_k;
-      d.tmp_k2.noalias() = d.Y_O * d.theta_O;
+      d.tmp_k2.noalias() = d.Y_O * d.state.theta_O;
       d.bracket += d.tmp_k2;
-      if (g.has_delta)
-        d.bracket += d.delta_O.cwiseProduct(d.d_O);
-      d.bracket -= g.K_v.cwiseProduct(d.e_vf);
+      if (g.has_delta_paper)
+        d.bracket += d.delta_O.cwiseProduct(d.state.d_O);
+      d.bracket -= g.K_v.cwiseProduct(d.out.e_vf);
 
       // u = Y_i theta_i + delta_i d_i + J_M bracket (+ internal)
       if (rg.fused)
       {
-        d.Ytheta.noalias() = rg.Y * d.theta_i;
-        d.u.noalias() = rg.J_inv.transpose() * d.Ytheta;
+        d.Ytheta.noalias() = rg.Y * d.state.theta_i;
+        d.out.u.noalias() = rg.J_inv.transpose() * d.Ytheta;
       }
       else
-        d.u.noalias() = rg.Y_task * d.theta_i;
-      if (g.has_delta)
-        d.u += d.delta_i.cwiseProduct(d.d_i);
+        d.out.u.noalias() = rg.Y_task * d.state.theta_i;
+      if (g.has_delta_paper)
+        d.out.u += d.delta_i.cwiseProduct(d.state.d_i);
       d.tmp_k.noalias() = d.J_M * d.bracket;
-      d.u += d.tmp_k;
+      d.out.u += d.tmp_k;
       if (o.has_internal)
       {
         taskVec(P, o.internal, d.tmp_k);
-        d.u += d.tmp_k;
+        d.out.u += d.tmp_k;
       }
-      d.tau.noalias() = d.Jt.transpose() * d.u;
+      d.tau.noalias() = d.Jt.transpose() * d.out.u;
 
-      d.theta_hat = d.theta_i;
-      d.theta_O_hat = d.theta_O;
-      d.d_hat = d.d_i;
-      d.d_O_hat = d.d_O;
+      d.out.theta_hat = d.state.theta_i;
+      d.out.theta_O_hat = d.state.theta_O;
+      d.out.d_hat = d.state.d_i;
+      d.out.d_O_hat = d.state.d_O;
 
       // the derivatives at t_k, integrated at the next call
-      d.w.noalias() = d.J_Oi * d.e_vf;
+      d.w.noalias() = d.J_Oi * d.out.e_vf;
       if (rg.fused)
       {
         d.Jiw.noalias() = rg.J_inv * d.w;
-        d.dtheta_i.noalias() = rg.Y.transpose() * d.Jiw;
+        d.rate.theta_i.noalias() = rg.Y.transpose() * d.Jiw;
       }
       else
-        d.dtheta_i.noalias() = rg.Y_task.transpose() * d.w;
-      d.dtheta_i *= -g.gamma_i;
-      d.dtheta_O.noalias() = d.Y_O.transpose() * d.e_vf;
-      d.dtheta_O *= -g.gamma_O;
-      if (g.has_delta)
+        d.rate.theta_i.noalias() = rg.Y_task.transpose() * d.w;
+      d.rate.theta_i *= -g.gamma_i;
+      d.rate.theta_O.noalias() = d.Y_O.transpose() * d.out.e_vf;
+      d.rate.theta_O *= -g.gamma_O;
+      if (g.has_delta_paper)
       {
-        d.dd_i = (-g.beta_i) * d.delta_i.cwiseProduct(d.w);
-        d.dd_O = (-g.beta_O) * d.delta_O.cwiseProduct(d.e_vf);
+        d.rate.d_i = (-g.beta_i) * d.delta_i.cwiseProduct(d.w);
+        d.rate.d_O = (-g.beta_O) * d.delta_O.cwiseProduct(d.out.e_vf);
       }
       d.pending_t = t;
       d.has_pending = true;

@@ -6,6 +6,7 @@
 // transcendental functions are libm's (std::exp, std::log, ...), as numpy's, not Eigen's
 // vectorized approximations.
 #include "coopmanip/control/common.hpp"
+#include "coopmanip/control/law.hpp"
 
 #include <cmath>
 #include <cstdarg>
@@ -479,6 +480,47 @@ namespace coopmanip
       stop.quantity = "cond(J)";
       stop.value = cond;
       stop.message = e.what();
+    }
+
+    // --- funnels (law.hpp) -------------------------------------------------------------------
+
+    const char * const kFunnelStartNames[3] = {"given", "abs", "norm"};
+
+    double Funnel::amplitude(double e0_k, double e0_norm) const
+    {
+      double base = 0.0;
+      if (start == FunnelStart::Abs)
+        base = std::abs(e0_k);
+      else if (start == FunnelStart::Norm)
+        base = e0_norm;
+      return base + value;
+    }
+
+    LawDims::LawDims(const AgentContext & ctx)
+    : k(ctx.dim())
+    , nq(ctx.arm.nq())
+    , nv(ctx.arm.nv())
+    , p(ctx.arm.nparams())
+    {
+    }
+
+    int LawDims::resolve(const char * size, bool & may_be_empty) const
+    {
+      std::string s(size);
+      may_be_empty = !s.empty() && s.back() == '?';
+      if (may_be_empty)
+        s.pop_back();
+      if (s == "k")
+        return k;
+      if (s == "nq")
+        return nq;
+      if (s == "nv")
+        return nv;
+      if (s == "p")
+        return p;
+      if (!s.empty() && s.find_first_not_of("0123456789") == std::string::npos)
+        return std::stoi(s);
+      throw std::invalid_argument("parameter size '" + std::string(size) + "': use a number, k, nq, nv or p");
     }
   } // namespace control
 } // namespace coopmanip

@@ -5,9 +5,9 @@ namespace coopmanip
 {
   namespace control
   {
-    ComputedTorque::ComputedTorque(AgentContext ctx_, ComputedTorqueGains gains_)
+    ComputedTorque::ComputedTorque(AgentContext ctx_, ComputedTorqueParams params_)
     : ctx(std::move(ctx_))
-    , gains(gains_)
+    , params(std::move(params_))
     {
       if (ctx.arm.isRedundant())
         throw std::invalid_argument(format(
@@ -28,8 +28,8 @@ namespace coopmanip
     {
       const int k = c.ctx.dim(), n = c.ctx.arm.nv();
       tau = VectorXd::Zero(n);
-      e.setZero();
-      u = VectorXd::Zero(k);
+      out.e.setZero();
+      out.u = VectorXd::Zero(k);
       a.setZero();
       f_O.setZero();
       tmp6.setZero();
@@ -65,10 +65,10 @@ namespace coopmanip
       const Vector4d & z_O = d.zO.update(zO_new, d.zO.set ? nullptr : &z_d);
       const Vector4d e_z = quaternionError(z_d, z_O);
       // e_eps ~ half the rotation vector from O to d: the factor 2 makes K_p act on angles.
-      d.e.head<3>() = o.X_WO.translation() - ds.p;
-      d.e.tail<3>() = -2.0 * e_z.tail<3>();
+      d.out.e.head<3>() = o.X_WO.translation() - ds.p;
+      d.out.e.tail<3>() = -2.0 * e_z.tail<3>();
       d.tmp6 = o.v_O - ds.v;
-      d.a = ds.a - c.gains.K_d.cwiseProduct(d.tmp6) - c.gains.K_p.cwiseProduct(d.e);
+      d.a = ds.a - c.params.K_d.cwiseProduct(d.tmp6) - c.params.K_p.cwiseProduct(d.out.e);
       // f_O = M_O a + C_O v_O + g_O
       objectMassMatrix(ctx.theta_O, R, d.M_O);
       objectCoriolisMatrix(ctx.theta_O, R, o.v_O, d.C_O);
@@ -96,18 +96,18 @@ namespace coopmanip
       taskVec(P, d.tmp6, d.a_i);
       // u = P (J_M f_O) + M a_i + C v_i + g
       d.tmp6.noalias() = o.J_M * d.f_O;
-      taskVec(P, d.tmp6, d.u);
+      taskVec(P, d.tmp6, d.out.u);
       d.tmp_k.noalias() = td.M * d.a_i;
-      d.u += d.tmp_k;
+      d.out.u += d.tmp_k;
       d.tmp_k.noalias() = td.C * d.v_i;
-      d.u += d.tmp_k;
-      d.u += td.g;
+      d.out.u += d.tmp_k;
+      d.out.u += td.g;
       if (o.has_internal)
       {
         taskVec(P, o.internal, d.tmp_k);
-        d.u += d.tmp_k;
+        d.out.u += d.tmp_k;
       }
-      d.tau.noalias() = td.J.transpose() * d.u;
+      d.tau.noalias() = td.J.transpose() * d.out.u;
       return true;
     }
   } // namespace control

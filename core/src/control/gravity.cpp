@@ -5,8 +5,9 @@ namespace coopmanip
 {
   namespace control
   {
-    GravityCompensation::GravityCompensation(AgentContext ctx_)
+    GravityCompensation::GravityCompensation(AgentContext ctx_, GravityCompensationParams params_)
     : ctx(std::move(ctx_))
+    , params(params_)
     {
     }
 
@@ -18,10 +19,10 @@ namespace coopmanip
     GravityCompensationData::GravityCompensationData(const GravityCompensation & c)
     : obs(c.ctx)
     , tau(VectorXd::Zero(c.ctx.arm.nv()))
-    , u(VectorXd::Zero(c.ctx.dim()))
     , g_O(Vector6d::Zero())
     , tmp6(Vector6d::Zero())
     {
+      out.u = VectorXd::Zero(c.ctx.dim());
       Jt = MatrixXd::Zero(c.ctx.dim(), c.ctx.arm.nv());
       tmp_k = VectorXd::Zero(c.ctx.dim());
       tmp_tau = VectorXd::Zero(c.ctx.arm.nv());
@@ -44,15 +45,15 @@ namespace coopmanip
       observe(ctx, o, t, q, dq);
       d.g_O = objectGravity(ctx.theta_O, o.X_WO.rotation(), ctx.gravity_W);
       d.tmp6.noalias() = o.J_M * d.g_O;
-      taskVec(P, d.tmp6, d.u);
+      taskVec(P, d.tmp6, d.out.u);
       if (o.has_internal)
       {
         taskVec(P, o.internal, d.tmp_k);
-        d.u += d.tmp_k;
+        d.out.u += d.tmp_k;
       }
       d.tau = gravityTorque(ctx.arm, o.arm_data, o.q);
       P.rowsOf(o.J, d.Jt);
-      d.tmp_tau.noalias() = d.Jt.transpose() * d.u;
+      d.tmp_tau.noalias() = d.Jt.transpose() * d.out.u;
       d.tau += d.tmp_tau;
       return true;
     }

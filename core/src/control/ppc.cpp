@@ -9,20 +9,11 @@ namespace coopmanip
 {
   namespace control
   {
-    double Funnel::amplitude(double e0_k, double e0_norm) const
-    {
-      double base = 0.0;
-      if (start == FunnelStart::Abs)
-        base = std::abs(e0_k);
-      else if (start == FunnelStart::Norm)
-        base = e0_norm;
-      return base + value;
-    }
-
-    PPCController::PPCController(AgentContext ctx_, PPCGains gains_)
+    PPCController::PPCController(AgentContext ctx_, PPCControllerParams params_)
     : ctx(std::move(ctx_))
-    , gains(std::move(gains_))
+    , params(std::move(params_))
     {
+      const PPCControllerParams & gains = params;
       const int k = ctx.dim();
       if (static_cast<int>(gains.funnels_s.size()) != k || static_cast<int>(gains.funnels_v.size()) != k)
         throw std::invalid_argument(
@@ -63,7 +54,8 @@ namespace coopmanip
       A_s = VectorXd::Zero(k);
       A_v = VectorXd::Zero(k);
       tau = VectorXd::Zero(n);
-      for (VectorXd * x : {&e_s, &rho_s, &e_v, &rho_v, &v_r, &u, &v_O, &ratio, &xi, &eps, &r, &a, &rho0, &tmp_k})
+      for (VectorXd * x : {&out.e_s, &out.rho_s, &out.e_v, &out.rho_v, &out.v_r, &out.u, &v_O, &ratio, &xi, &eps, &r,
+                           &a, &rho0, &tmp_k})
         *x = VectorXd::Zero(k);
       eta_O.setZero();
       Ji = MatrixXd::Zero(k, k);
@@ -107,7 +99,7 @@ namespace coopmanip
         Matrix6d Ji6 = Matrix6d::Identity();
         Ji6.bottomRightCorner<3, 3>() = eulerRateMatrix(d.eta_O);
         taskMat(P, Ji6, d.Ji);
-        d.Ji *= -c.gains.g_s;
+        d.Ji *= -c.params.g_s;
         v_r.noalias() = d.Ji * d.a;
       }
 
@@ -132,7 +124,7 @@ namespace coopmanip
         const TaskSpace & P = c.ctx.arm.task;
         observe(c.ctx, d.obs, t, q, dq);
         const DesiredState & ds = *d.obs.desired;
-        poseError(P, d.obs.X_WO.translation(), d.obs.X_WO.rotation(), ds.p, ds.eta, d.e_s, d.eta_O);
+        poseError(P, d.obs.X_WO.translation(), d.obs.X_WO.rotation(), ds.p, ds.eta, d.out.e_s, d.eta_O);
         taskVec(P, d.obs.v_O, d.v_O);
       }
     } // namespace
@@ -141,21 +133,21 @@ namespace coopmanip
                     const Eigen::Ref<const VectorXd> & dq0)
     {
       const TaskSpace & P = c.ctx.arm.task;
-      const PPCGains & g = c.gains;
+      const PPCControllerParams & g = c.params;
       const int k = P.dim(), index = c.ctx.index;
       d.stop.clear();
       d.initialized = false;
       poseAndTwist(c, d, t0, q0, dq0);
       // _start
-      const double n_s = d.e_s.norm();
+      const double n_s = d.out.e_s.norm();
       for (int i = 0; i < k; ++i)
-        d.A_s[i] = g.funnels_s[static_cast<std::size_t>(i)].amplitude(d.e_s[i], n_s);
+        d.A_s[i] = g.funnels_s[static_cast<std::size_t>(i)].amplitude(d.out.e_s[i], n_s);
       d.rho0 = d.A_s + c.inf_s;
       // Within 1e-9 (relative) of the boundary counts as on it (kinematic round-off).
       const double on_edge = 1.0 - 1e-9;
       for (int i = 0; i < k; ++i)
       {
-        const double e = d.e_s[i], r = d.rho0[i];
+        const double e = d.out.e_s[i], r = d.rho0[i];
         if (!(std::abs(e) < r * on_edge))
         {
           const char * name = coordinateName(P, i);
@@ -190,15 +182,15 @@ namespace coopmanip
           return false;
         }
       }
-      referenceVelocity(c, d, d.e_s, d.rho0, d.v_r);
-      d.e_v = d.v_O - d.v_r;
-      const double n_v = d.e_v.norm();
+      referenceVelocity(c, d, d.out.e_s, d.rho0, d.out.v_r);
+      d.out.e_v = d.v_O - d.out.v_r;
+      const double n_v = d.out.e_v.norm();
       for (int i = 0; i < k; ++i)
-        d.A_v[i] = g.funnels_v[static_cast<std::size_t>(i)].amplitude(d.e_v[i], n_v);
+        d.A_v[i] = g.funnels_v[static_cast<std::size_t>(i)].amplitude(d.out.e_v[i], n_v);
       d.rho0 = d.A_v + c.inf_v;
       for (int i = 0; i < k; ++i)
       {
-        const double e = d.e_v[i], r = d.rho0[i];
+        const double e = d.out.e_v[i], r = d.rho0[i];
         if (!(std::abs(e) < r * on_edge))
         {
           const char * name = coordinateName(P, i);
@@ -223,7 +215,7 @@ namespace coopmanip
       const AgentContext & ctx = c.ctx;
       const ArmModel & arm = ctx.arm;
       const TaskSpace & P = arm.task;
-      const PPCGains & g = c.gains;
+      const PPCControllerParams & g = c.params;
       const int k = P.dim();
       if (!d.initialized)
         throw std::logic_error("PPCController: call initialize(t0, q0, dq0) before using the funnels");
@@ -231,12 +223,12 @@ namespace coopmanip
       // rho(t) = A exp(-l t) + rho_inf
       for (int i = 0; i < k; ++i)
       {
-        d.rho_s[i] = d.A_s[i] * std::exp(-c.l_s[i] * t) + c.inf_s[i];
-        d.rho_v[i] = d.A_v[i] * std::exp(-c.l_v[i] * t) + c.inf_v[i];
+        d.out.rho_s[i] = d.A_s[i] * std::exp(-c.l_s[i] * t) + c.inf_s[i];
+        d.out.rho_v[i] = d.A_v[i] * std::exp(-c.l_v[i] * t) + c.inf_v[i];
       }
       poseAndTwist(c, d, t, q, dq);
       for (int i = 0; i < k; ++i)
-        d.ratio[i] = std::abs(d.e_s[i]) / d.rho_s[i];
+        d.ratio[i] = std::abs(d.out.e_s[i]) / d.out.rho_s[i];
       if ((d.ratio.array() >= 1.0).any())
       {
         const int i = argmax(d.ratio);
@@ -249,10 +241,10 @@ namespace coopmanip
                                 ctx.index, name, t, d.ratio[i]);
         return false;
       }
-      referenceVelocity(c, d, d.e_s, d.rho_s, d.v_r);
-      d.e_v = d.v_O - d.v_r;
+      referenceVelocity(c, d, d.out.e_s, d.out.rho_s, d.out.v_r);
+      d.out.e_v = d.v_O - d.out.v_r;
       for (int i = 0; i < k; ++i)
-        d.ratio[i] = std::abs(d.e_v[i]) / d.rho_v[i];
+        d.ratio[i] = std::abs(d.out.e_v[i]) / d.out.rho_v[i];
       if ((d.ratio.array() >= 1.0).any())
       {
         const int i = argmax(d.ratio);
@@ -266,19 +258,19 @@ namespace coopmanip
         return false;
       }
       // u = -g_v J_M rho_v^-1 r_v eps_v  ((-g_v J_M) @ a, as numpy groups it)
-      transformedError(d.e_v, d.rho_v, d.xi, d.eps, d.r);
+      transformedError(d.out.e_v, d.out.rho_v, d.xi, d.eps, d.r);
       for (int i = 0; i < k; ++i)
-        d.a[i] = d.r[i] * d.eps[i] / d.rho_v[i];
+        d.a[i] = d.r[i] * d.eps[i] / d.out.rho_v[i];
       taskMat(P, d.obs.J_M, d.J_M);
       d.J_M *= -g.g_v;
-      d.u.noalias() = d.J_M * d.a;
+      d.out.u.noalias() = d.J_M * d.a;
       if (d.obs.has_internal)
       {
         taskVec(P, d.obs.internal, d.tmp_k);
-        d.u += d.tmp_k;
+        d.out.u += d.tmp_k;
       }
       P.rowsOf(d.obs.J, d.Jt);
-      d.tau.noalias() = d.Jt.transpose() * d.u;
+      d.tau.noalias() = d.Jt.transpose() * d.out.u;
       if (arm.isRedundant())
         d.tau += redundancyTorque(arm, d.redundancy, d.Jt, d.obs.q, d.obs.dq, g.k_posture, g.k_damping, g.q_posture);
       return true;

@@ -20,15 +20,6 @@ namespace coopmanip
       typedef pinocchio::Motion Motion;
       typedef Eigen::Matrix<double, 6, 10> Matrix6x10;
 
-      /// 1-norm (largest column sum of absolute values), numpy's norm(A, 1).
-      double norm1(const MatrixXd & A)
-      {
-        double best = 0.0;
-        for (Eigen::Index j = 0; j < A.cols(); ++j)
-          best = std::max(best, A.col(j).cwiseAbs().sum());
-        return best;
-      }
-
       /// Spatial cross product a x b of [linear; angular] motions.
       inline Vector6d motionCross(const Vector6d & a, const Vector6d & b)
       {
@@ -37,37 +28,6 @@ namespace coopmanip
         out.head<3>() = aw.cross(bl) + al.cross(bw);
         out.tail<3>() = aw.cross(bw);
         return out;
-      }
-
-      /// J^-1 into rd.J_inv, refusing redundant arms and (near-)singular configurations with
-      /// the messages of taskRegressor (arm.cpp squareInverse; Python _square_inverse).
-      void squareInverse(const ArmModel & arm, TaskRegressorData & rd, const MatrixXd & J)
-      {
-        if (J.rows() != J.cols())
-          throw SingularConfigurationError(format(
-            "%s: task-space terms need as many joints (%d) as task coordinates (%d); use the "
-            "joint-space terms and nullspace_projector for redundant arms",
-            arm.name.c_str(), arm.nv(), arm.task.dim()));
-        rd.lu.compute(J);
-        const bool singular = (rd.lu.matrixLU().diagonal().array() == 0.0).any();
-        double cond = std::numeric_limits<double>::infinity();
-        if (!singular)
-        {
-          // J^-1 = U^-1 L^-1 P, solved in place (lu.inverse() allocates a temporary).
-          MatrixXd & Ji = rd.J_inv;
-          Ji.setZero();
-          const auto & perm = rd.lu.permutationP().indices();
-          for (Eigen::Index i = 0; i < Ji.cols(); ++i)
-            Ji(perm[i], i) = 1.0;
-          rd.lu.matrixLU().template triangularView<Eigen::UnitLower>().solveInPlace(Ji);
-          rd.lu.matrixLU().template triangularView<Eigen::Upper>().solveInPlace(Ji);
-          cond = norm1(J) * norm1(rd.J_inv);
-        }
-        if (!(cond < arm.max_condition))
-          throw SingularConfigurationError(format(
-            "%s: task Jacobian condition number %.3g exceeds %.3g (kinematic singularity); move "
-            "the arm base or the grasp away from it",
-            arm.name.c_str(), cond, arm.max_condition));
       }
     } // namespace
 
@@ -171,7 +131,7 @@ namespace coopmanip
         rd.Y_task = taskRegressor(arm, data, q, v, v_r, a_r);
         return;
       }
-      squareInverse(arm, rd, J);
+      squareInverse(arm, rd.lu, J, rd.J_inv);
       // computeJointJacobiansTimeVariation(q, v): Jdot of the end effector, and the oMi, v,
       // ov, J, dJ the regressor reads (eeJacobianDot without the update of every frame).
       const pinocchio::Model & m = arm.model;

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import logging
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,16 +14,15 @@ import pinocchio as pin
 
 from ..control.adaptive import PaperDelta
 from ..control.base import AgentContext, AgentController
-from ..control.ppc import PPCController, python_only_options
+from ..control.laws import LawSetup
 from ..models.arm import ArmModel, inertial_parameters, load_arm
 from ..models.grasp import Grasp, LoadDistribution
 from ..models.object import RigidObject
 from ..models.trajectory import Trajectory
-from ..sim import compiled
+from ..sim.compiled import Decision, decide
 from ..sim.config import SimulationConfig
 from ..sim.disturbances import Disturbance, PaperAgentDisturbance, PaperObjectDisturbance
 from ..sim.plant import ArmTruth, PlantModel, build_plant, consistent_state, true_arm
-from .controllers import AgentSetup
 from .scenario import Scenario, ScenarioError
 from .specs import DisturbanceSpec
 
@@ -33,7 +33,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(eq=False)
 class RunSetup:
-    """Everything a run needs, built from one scenario (``text``: its TOML, kept with the results)."""
+    """Everything a run needs, built from one scenario (``text``: its TOML, kept with the results), and
+    the :class:`~coopmanip.sim.compiled.Decision` of which implementation runs it."""
 
     scenario: Scenario
     text: str
@@ -53,6 +54,7 @@ class RunSetup:
     torque_limits: list[np.ndarray]
     true_params: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    decision: Decision | None = None
 
 
 def _limits(scn: Scenario, arms: list[ArmModel]) -> list[np.ndarray]:
@@ -128,37 +130,10 @@ def _load_arms(scn: Scenario) -> tuple[list[ArmModel], list[Grasp], list[ArmTrut
     return arms, grasps, truths
 
 
-def _implementation(scn: Scenario) -> tuple[str | None, list[str]]:
-    """The loop's implementation when the scenario leaves it open (else None), and the warning to give."""
-    sim = scn.simulation
-    ok, why = compiled.available()
-    if sim.implementation is None:  # the compiled core when it can run this, else the reference
-        warnings = (
-            []
-            if ok
-            else [
-                f"running the Python implementation: the compiled core is unavailable ({why}); {compiled.MISSING_HINT}"
-            ]
-        )
-        return ("compiled" if ok and sim.backend == "pinocchio" else "python"), warnings
-    if sim.implementation == "compiled" and not ok:
-        raise ScenarioError(
-            f'simulation.implementation = "compiled": {why}; {compiled.MISSING_HINT}, or set implementation = "python"'
-        )
-    return None, []
+def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None) -> RunSetup:
+    """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages.
 
-
-def _python_only(plant: PlantModel, controllers: list[AgentController]) -> str:
-    """What of this run only the Python implementation has ("" when nothing): static joint
-    friction, the authors' PPC options."""
-    if plant.static_friction is not None:
-        return "static joint friction (truth.static_friction)"
-    opts = sorted({o for c in controllers if isinstance(c, PPCController) for o in python_only_options(c.g)})
-    return f"PPC option(s) controller.{', controller.'.join(opts)}" if opts else ""
-
-
-def build_run(scn: Scenario, text: str = "") -> RunSetup:
-    """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages."""
+    ``folder``: the scenario file's folder, where a user's law (``controller.factory``) is looked up first."""
     n = len(scn.arms)
     arms, grasps, truths = _load_arms(scn)
     obj_true = scn.object.to_domain()
@@ -189,18 +164,23 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
     def true_context(i: int, arm: ArmModel) -> AgentContext:
         return context(i, true_arm(arm, truths[i], i), obj_true)
 
+    folder = Path(folder) if folder is not None else None
     controllers = [
         c.build(
-            AgentSetup(context(i, arm, obj_nom), functools.partial(true_context, i, arm), dist.deltas[i], sim.duration)
+            LawSetup(context(i, arm, obj_nom), functools.partial(true_context, i, arm), dist.deltas[i], sim.duration),
+            folder,
         )
         for i, arm in enumerate(arms)
     ]
-    implementation, warnings = _implementation(scn)
-    python_only = _python_only(plant, controllers)
-    if implementation == "compiled" and python_only:  # left open: the reference runs what the core lacks
-        implementation = "python"
-        warnings.append(f"running the Python implementation: the compiled core has no {python_only}")
-    config = sim.to_domain(limits, implementation)
+    decision = decide(
+        sim.implementation, controllers, plant, dist.plant, sim.backend, sim.control, sim.integrator
+    )
+    warnings = []
+    if decision.missing == ("the core",):  # the install lacks it: a warning, as every such run says
+        warnings.append(f"running the Python implementation: {decision.reason}")
+    elif sim.implementation is None and decision.implementation == "python":
+        log.info("running the Python implementation: %s", decision.reason)
+    config = sim.to_domain(limits, decision.implementation, decision.reason)
     try:
         config.validate(plant)
     except ValueError as e:
@@ -229,4 +209,5 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
         limits,
         true_params,
         warnings,
+        decision,
     )

@@ -33,7 +33,7 @@ import pinocchio as pin
 
 from ..control.base import ControllerStop
 from ..control.bounds import DynamicBounds, ppc_bounds
-from ..control.ppc import PPCController
+from ..control.ppc import PPCController, as_ppc
 from ..dynamics.coupled import AgentState, coupled_dynamics
 from ..errors import InputError
 from ..models.arm import (
@@ -338,8 +338,9 @@ def _controllers_start(rs: RunSetup, rep: CheckReport) -> None:
                 f"{joint_label(rs.arms[i], j)}, beyond its limit {lim[j]:.4g} N m"
                 + (" (saturated)" if rs.config.saturate else " (not saturated)")
             )
-        if i == 0 and isinstance(ctrl, PPCController):
-            _appendix_a(rs, ctrl, rep)
+        ppc = as_ppc(ctrl)
+        if i == 0 and ppc is not None:
+            _appendix_a(rs, ppc, rep)
 
 
 def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
@@ -378,8 +379,8 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
     try:
         b = ppc_bounds(
             P,
-            ctrl.g.g_s,
-            ctrl.g.g_v,
+            ctrl.gains.g_s,
+            ctrl.gains.g_v,
             rho_s0,
             ctrl.inf_s,
             ctrl.l_s,
@@ -413,9 +414,7 @@ def _sampled_data(rs: RunSetup, rep: CheckReport, n_samples: int) -> None:
     """The PPC's sampled-data estimate on the report; a warning when the control rate is too low.
     Continuous-time control has no control period: the limit does not apply (one info line)."""
     if rs.config.control == "continuous":
-        from ..control.ppc import PPCController
-
-        if any(isinstance(c, PPCController) for c in rs.controllers):
+        if any(as_ppc(c) is not None for c in rs.controllers):
             rep.info.append(
                 'sampled-data PPC margin: not applicable (control = "continuous"; the laws run inside the '
                 "integrator, whose step size adapts to the loop's stiffness)"

@@ -1,74 +1,32 @@
-"""Controller specs of a scenario's ``[controller]`` table, each registered with the builder of its law.
+"""The scenario's ``[controller]`` table: one spec per law, derived from the law's declaration.
 
-To add a controller: write its law in ``coopmanip.control``, then a spec
-class here with a ``kind`` literal and a ``build(agent)`` method, decorated
-with :func:`register`; the scenario schema, the CLI and the docs' list of
-kinds pick it up from :data:`CONTROLLERS`.
+Every built-in law of :data:`coopmanip.control.laws.LAWS` gets a spec class here, made from
+its :class:`~coopmanip.control.schema.LawSchema` (the gains' names, types, defaults and
+bounds); nothing about a law is written in this module. ``kind = "custom"`` is a user's own
+law (:mod:`coopmanip.control.custom`): ``factory = "MODULE:FUNCTION"`` (or an entry-point
+name) and ``[controller.params]``, handed to the factory as keywords.
+
+Each spec's ``build(setup)`` returns agent ``setup.ctx.index``'s controller.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import typing
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Literal, TypeAlias, Union
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeAlias, Union
 
-from pydantic import Field
+from pydantic import Field, create_model, field_validator
 
-from ..control.adaptive import AdaptiveController, AdaptiveGains, PaperDelta
-from ..control.base import AgentContext, AgentController
-from ..control.computed_torque import ComputedTorque, ComputedTorqueGains
-from ..control.gravity import GravityCompensation
-from ..control.ppc import PPCController, PPCGains
-from .specs import FunnelSpec, ScenarioError, Vec3, Vec6, _Spec
+from ..control.base import AgentController
+from ..control.custom import build_custom, load_factory
+from ..control.laws import LAWS, Law, LawSetup
+from ..control.schema import GainField
+from .specs import FunnelSpec, Vec3, Vec6, _Spec
 
-__all__ = [
-    "AgentSetup",
-    "CONTROLLERS",
-    "ControllerSpec",
-    "register",
-    "AdaptiveSpec",
-    "PPCSpec",
-    "ComputedTorqueSpec",
-    "GravityCompensationSpec",
-]
+__all__ = ["CONTROLLERS", "ControllerSpec", "CustomSpec", "LawSetup", "spec_class"]
 
-
-@dataclass(frozen=True)
-class AgentSetup:
-    """What a controller builder may use for agent ``ctx.index``: its nominal
-    context, its true-model context (for the exact-model baseline only),
-    the known disturbance structure and the run's duration (s)."""
-
-    ctx: AgentContext
-    true_ctx: Callable[[], AgentContext]
-    delta: PaperDelta | None
-    duration: float
-
-
-#: Controller spec classes by ``kind``, in registration order.
+#: Controller spec classes by ``kind``, in the order of the laws' registry, then ``custom``.
 CONTROLLERS: dict[str, type[_ControllerCommon]] = {}
-
-
-def register(cls):
-    """Class decorator: add a controller spec (its ``kind`` literal is the key)."""
-    kind = typing.get_args(cls.model_fields["kind"].annotation)[0]
-    CONTROLLERS[kind] = cls
-    return cls
-
-
-def _by_keyword(domain, spec, **given):
-    """``domain(...)`` from the spec's fields of the same names, plus ``given``."""
-    names = {f.name for f in dataclasses.fields(domain)} - set(given)
-    return domain(**{n: getattr(spec, n) for n in names if n in type(spec).model_fields}, **given)
-
-
-def _per_coordinate(x, k: int, what: str) -> list:
-    xs = list(x) if isinstance(x, (list, tuple)) else [x] * k
-    if len(xs) != k:
-        raise ScenarioError(f"{what}: give one entry per task coordinate ({k}) or a single one for all")
-    return xs
 
 
 class _ControllerCommon(_Spec):
@@ -77,115 +35,105 @@ class _ControllerCommon(_Spec):
 
     update_on_failure: bool = True
     internal_wrench: list[Vec6] | None = None
+    #: Upper bounds (exclusive) of fields, by name.
+    below_fields: ClassVar[dict[str, float]] = {}
+    law: ClassVar[Law | None] = None
 
-    def build(self, agent: AgentSetup) -> AgentController:
-        raise NotImplementedError
+    @field_validator("*", mode="after")
+    @classmethod
+    def _below(cls, v, info):
+        b = cls.below_fields.get(info.field_name)
+        if b is not None and v is not None and not v < b:
+            raise ValueError(f"must be below {b:g}")
+        return v
 
+    def gain_values(self) -> dict[str, Any]:
+        """The law's gains as its builder takes them: funnels as domain objects, vectors as lists."""
+        law = self.law
+        assert law is not None
+        out: dict[str, Any] = {}
+        for f in law.schema.scenario_fields():
+            x = getattr(self, f.name)
+            if isinstance(x, FunnelSpec):
+                x = x.to_domain()
+            elif isinstance(x, (list, tuple)):
+                x = [e.to_domain() if isinstance(e, FunnelSpec) else (list(e) if isinstance(e, tuple) else e) for e in x]
+            out[f.name] = x
+        return out
 
-@register
-class AdaptiveSpec(_ControllerCommon):
-    """The adaptive quaternion law (:class:`~coopmanip.control.adaptive.AdaptiveController`)."""
-
-    kind: Literal["adaptive"]
-    positive_fields = frozenset({"k_p", "k_zeta", "K_v", "gamma_i", "gamma_O", "beta_i", "beta_O"})
-    k_p: float | Vec3 = 1.0
-    k_zeta: float | Vec3 = 1.0
-    K_v: float | list[float] = 1.0
-    gamma_i: float = 1.0
-    gamma_O: float = 1.0
-    beta_i: float = 1.0
-    beta_O: float = 1.0
-    error: Literal["quaternion", "unwinding_free"] = "quaternion"
-    delta: Literal["none", "paper"] = "none"
-    quaternion_sign: Literal["nearest", "canonical"] = "nearest"
-
-    def build(self, agent: AgentSetup) -> AgentController:
-        if self.delta == "paper" and agent.delta is None:
-            raise ScenarioError(
-                'controller.delta = "paper" needs simulation.disturbances.kind = "paper" '
-                "(the controller knows the disturbance structure)"
-            )
-        gains = _by_keyword(AdaptiveGains, self, delta=agent.delta if self.delta == "paper" else None)
-        return AdaptiveController(agent.ctx, gains, update_on_failure=self.update_on_failure)
-
-
-@register
-class PPCSpec(_ControllerCommon):
-    """The prescribed-performance law (:class:`~coopmanip.control.ppc.PPCController`);
-    ``pitch_horizon`` defaults to the run's duration. The authors' experiment options
-    (Python implementation only): ``on_funnel_exit`` = "stop" | "clip" (at ``xi_s_max``,
-    ``xi_v_max``), ``friction_feedforward`` (N m: one for all joints, one per joint, or one
-    list per agent, as the authors' per-arm values) and ``torque_norm_stop`` (N m)."""
-
-    kind: Literal["ppc"]
-    positive_fields = frozenset({"g_s", "g_v", "pitch_horizon", "xi_s_max", "xi_v_max", "torque_norm_stop"})
-    nonnegative_fields = frozenset({"k_posture", "k_damping", "friction_feedforward"})
-    g_s: float
-    g_v: float
-    funnels_s: FunnelSpec | list[FunnelSpec]
-    funnels_v: FunnelSpec | list[FunnelSpec]
-    pitch_horizon: float | None = None
-    k_posture: float = 10.0
-    k_damping: float = 2.0
-    on_funnel_exit: Literal["stop", "clip"] = "stop"
-    xi_s_max: float = 0.9999
-    xi_v_max: float = 0.99
-    friction_feedforward: float | list[float] | list[list[float]] | None = None
-    torque_norm_stop: float | None = None
-
-    def _feedforward(self, agent: AgentSetup) -> float | list[float] | None:
-        """Agent ``agent``'s friction feed-forward (N m): its row when one list per agent is given."""
-        ff = self.friction_feedforward
-        if isinstance(ff, list) and ff and isinstance(ff[0], list):
-            n = len(agent.ctx.p_EO_O)
-            if len(ff) != n:
-                raise ScenarioError(
-                    f"controller.friction_feedforward: {len(ff)} lists for {n} agents; give one list per agent, "
-                    "one list for all or one number"
-                )
-            row: list[float] = ff[agent.ctx.index]
-            return row
-        return ff  # type: ignore[return-value]  # a number or one flat list here
-
-    def build(self, agent: AgentSetup) -> AgentController:
-        k = agent.ctx.arm.task.dim
-        gains = _by_keyword(
-            PPCGains,
-            self,
-            funnels_s=[f.to_domain() for f in _per_coordinate(self.funnels_s, k, "controller.funnels_s")],
-            funnels_v=[f.to_domain() for f in _per_coordinate(self.funnels_v, k, "controller.funnels_v")],
-            pitch_horizon=self.pitch_horizon if self.pitch_horizon is not None else agent.duration,
-            friction_feedforward=self._feedforward(agent),
-        )
-        return PPCController(agent.ctx, gains, self.update_on_failure)
+    def build(self, setup: LawSetup, folder: Path | None = None) -> AgentController:
+        """Agent ``setup.ctx.index``'s controller (``folder``: the scenario file's, for a user's law)."""
+        law = self.law
+        assert law is not None
+        return law.build(setup, self.gain_values(), self.update_on_failure)
 
 
-@register
-class ComputedTorqueSpec(_ControllerCommon):
-    """Exact-model computed torque (it is given the true arm and object models)."""
+def _annotation(f: GainField) -> Any:
+    s = f.spec
+    if s.kind == "real":
+        t: Any = float
+    elif s.kind == "flag":
+        t = bool
+    elif s.kind == "choice":
+        t = Literal[s.choices]  # type: ignore[valid-type]
+    elif s.kind == "funnels":
+        t = FunnelSpec | list[FunnelSpec]
+    elif s.kind == "vector":
+        fixed = {3: Vec3, 6: Vec6}.get(s.size) if isinstance(s.size, int) else None
+        t = float | (fixed if fixed is not None else list[float])
+    else:
+        t = s.annotation if s.annotation is not None else Any
+    return t | None if s.optional or f.scenario_default is None else t
 
-    kind: Literal["computed_torque"]
-    positive_fields = frozenset({"K_p", "K_d"})
-    K_p: float | Vec6 = 100.0
-    K_d: float | Vec6 = 20.0
 
-    def build(self, agent: AgentSetup) -> AgentController:
-        return ComputedTorque(agent.true_ctx(), _by_keyword(ComputedTorqueGains, self), self.update_on_failure)
+def spec_class(law: Law) -> type[_ControllerCommon]:
+    """The pydantic spec of ``law``'s ``[controller]`` table, from its declaration."""
+    schema = law.schema
+    fields: dict[str, Any] = {"kind": (Literal[schema.kind], ...)}  # type: ignore[valid-type]
+    for f in schema.scenario_fields():
+        d = f.scenario_default
+        default = ... if d is dataclasses.MISSING else (list(d) if isinstance(d, tuple) else d)
+        fields[f.name] = (_annotation(f), Field(default=default, description=f"{f.spec.doc} ({f.spec.unit})"))
+    name = "".join(p.capitalize() for p in schema.kind.split("_")) + "Spec"
+    cls = create_model(name, __base__=_ControllerCommon, __doc__=f"The {schema.title}.", **fields)
+    scen = schema.scenario_fields()
+    cls.positive_fields = frozenset(f.name for f in scen if f.spec.positive)
+    cls.nonnegative_fields = frozenset(f.name for f in scen if f.spec.nonnegative)
+    cls.below_fields = {f.name: f.spec.below for f in scen if f.spec.below is not None}
+    cls.law = law
+    return cls
 
 
-@register
-class GravityCompensationSpec(_ControllerCommon):
-    """Gravity compensation of the arm and its share of the object."""
+class CustomSpec(_ControllerCommon):
+    """A user's own law: ``factory`` = ``"MODULE:FUNCTION"`` (looked up beside the scenario
+    file, then on ``sys.path``) or the name of an entry point of group
+    ``coopmanip.controllers``; ``params``: keywords of ``FUNCTION(ctx, **params)``."""
 
-    kind: Literal["gravity_compensation"]
+    kind: Literal["custom"]
+    factory: str = Field(min_length=1)
+    params: dict[str, Any] = {}
 
-    def build(self, agent: AgentSetup) -> AgentController:
-        return GravityCompensation(agent.ctx, self.update_on_failure)
+    @field_validator("factory")
+    @classmethod
+    def _form(cls, v: str) -> str:
+        if any(c.isspace() for c in v) or v.count(":") > 1 or v.startswith(":") or v.endswith(":"):
+            raise ValueError("give MODULE:FUNCTION (e.g. my_law:make) or an entry-point name")
+        return v
+
+    def build(self, setup: LawSetup, folder: Path | None = None) -> AgentController:
+        fn = load_factory(self.factory, folder)
+        return build_custom(self.factory, fn, setup.ctx, self.params)
+
+
+for _law in LAWS.values():
+    CONTROLLERS[_law.schema.kind] = spec_class(_law)
+CONTROLLERS["custom"] = CustomSpec
 
 
 if TYPE_CHECKING:
-    # What type checkers see (they cannot evaluate the registry): the registered classes, spelled out.
-    ControllerSpec: TypeAlias = AdaptiveSpec | PPCSpec | ComputedTorqueSpec | GravityCompensationSpec
+    # What type checkers see (they cannot evaluate the registry).
+    ControllerSpec: TypeAlias = _ControllerCommon
 else:
-    # The schema: a tagged union of every registered spec (Union of a tuple: ruff must not rewrite it as X | Y).
+    # The schema: a tagged union of every spec (Union of a tuple: ruff must not rewrite it as X | Y).
     ControllerSpec = Annotated[Union[tuple(CONTROLLERS.values())], Field(discriminator="kind")]  # noqa: UP007
+

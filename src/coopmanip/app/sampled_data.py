@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.ppc import PPCController
+from ..control.ppc import PPCController, as_ppc
 from ..models.arm import ArmData, ArmModel, ee_jacobian, inverse_kinematics, mass_matrix
 from ..models.grasp import grasp_jacobian
 from ..models.object import RigidObject, object_mass_matrix
@@ -172,7 +172,7 @@ def ppc_velocity_gain(controllers: Sequence[PPCController], t: float, R_WO: np.n
         _, rho_v = c.rho(t)
         J_O = P.mat(grasp_jacobian(R_WO @ c.ctx.grasp.p_EO_O))
         J_M = P.mat(c.observe.dist.block(t, R_WO))
-        K += J_O.T @ J_M @ np.diag(4.0 * c.g.g_v / rho_v**2)
+        K += J_O.T @ J_M @ np.diag(4.0 * c.gains.g_v / rho_v**2)
     return K
 
 
@@ -227,7 +227,7 @@ class _Sweep:
         self.arms = [true_arm(a, tr, i) for i, (a, tr) in enumerate(zip(rs.arms, truths))]
         self.datas = [a.create_data() for a in self.arms]
         self.rs, self.T = rs, period
-        self.controllers = [c for c in rs.controllers if isinstance(c, PPCController)]
+        self.controllers = [p for p in map(as_ppc, rs.controllers) if p is not None]
 
     def at(self, t: float, qs_guess: Sequence[np.ndarray]) -> _Point:
         rs = self.rs
@@ -305,12 +305,12 @@ def sampled_data_estimate(
     funnels (``initialize`` resets it completely, so a run started afterwards
     begins afresh). Raises ``ValueError`` when IK fails along the trajectory.
     """
-    if not rs.controllers or not all(isinstance(c, PPCController) for c in rs.controllers):
+    if not rs.controllers or not all(as_ppc(c) is not None for c in rs.controllers):
         return None
     for i, c in enumerate(rs.controllers):
         c.initialize(0.0, rs.q0[rs.plant.q_slices[i]], rs.v0[rs.plant.v_slices[i]])
     cfg = rs.config
-    period = cfg.control_every() * cfg.dt if control_rate is None else 1.0 / control_rate
+    period = cfg.control_period if control_rate is None else 1.0 / control_rate
     rate = 1.0 / period
     sweep = _Sweep(rs, period)
     names = rs.arms[0].task.coordinate_names

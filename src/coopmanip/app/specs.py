@@ -432,10 +432,10 @@ class SimulationSpec(_Spec):
         return self
 
     def to_domain(
-        self, torque_limits: list[np.ndarray] | None = None, implementation: str | None = None
+        self, torque_limits: list[np.ndarray] | None = None, implementation: str | None = None, reason: str = ""
     ) -> SimulationConfig:
-        """The loop's settings, with per-agent ``torque_limits`` (N m) and, when the
-        scenario leaves it open, the ``implementation`` resolved by the caller."""
+        """The loop's settings, with per-agent ``torque_limits`` (N m) and the ``implementation``
+        the caller decided (:func:`coopmanip.sim.compiled.decide`) with its ``reason``."""
         same = {f.name for f in dataclasses.fields(SimulationConfig)} & set(type(self).model_fields)
         return SimulationConfig(
             **{
@@ -443,7 +443,8 @@ class SimulationSpec(_Spec):
                 for k in same
                 if k not in ("sensor", "failures", "implementation") and getattr(self, k) is not None
             },
-            implementation=self.implementation or implementation or "python",
+            implementation=implementation or self.implementation or "python",
+            implementation_reason=reason,
             sensor=self.sensor.to_domain(),
             failures=[f.to_domain() for f in self.failures],
             torque_limits=torque_limits,

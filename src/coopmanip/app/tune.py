@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from ..control.schema import family_of
 from ..errors import InputError
 from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, write_row
 from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text
@@ -562,7 +563,7 @@ def settings_for(
         uncertainty=samples,
         uncertainty_source=source,
         verify_duration=full if verify and T < full else None,
-        sampled_margin=scenario.controller.kind == "ppc" and scenario.simulation.control == "sampled",
+        sampled_margin=family_of(scenario.controller.kind) == "ppc" and scenario.simulation.control == "sampled",
     )
 
 

@@ -16,6 +16,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
+from ..control.laws import LAWS
 from ..errors import InputError
 
 __all__ = ["DEFAULT_GAINS", "FACTOR_RANGE", "Gain", "default_gains", "parse_gain", "short", "tuned_text"]
@@ -23,11 +24,10 @@ __all__ = ["DEFAULT_GAINS", "FACTOR_RANGE", "Gain", "default_gains", "parse_gain
 log = logging.getLogger(__name__)
 
 
-#: The gains searched when none are named, by controller kind (dotted paths in the scenario file).
+#: The gains searched when none are named, by controller kind (dotted paths in the scenario file):
+#: each law's declared ``tune`` gains (:meth:`coopmanip.control.schema.LawSchema.tuned_paths`).
 DEFAULT_GAINS: dict[str, tuple[str, ...]] = {
-    "ppc": ("controller.g_s", "controller.g_v", "controller.funnels_s.decay", "controller.funnels_v.decay"),
-    "adaptive": ("controller.k_p", "controller.k_zeta", "controller.K_v", "controller.gamma_i", "controller.gamma_O"),
-    "computed_torque": ("controller.K_p", "controller.K_d"),
+    kind: law.schema.tuned_paths() for kind, law in LAWS.items() if law.schema.tuned_paths()
 }
 #: The default factor range on a gain's scenario value.
 FACTOR_RANGE = (0.1, 10.0)
@@ -147,11 +147,15 @@ def parse_gain(text: str, scenario: dict, factor_range: tuple[float, float] = FA
 def default_gains(scenario: dict, factor_range: tuple[float, float] = FACTOR_RANGE) -> list[Gain]:
     """The :data:`DEFAULT_GAINS` of the scenario's controller kind, each a factor."""
     kind = scenario["controller"]["kind"]
+    if kind == "custom":
+        raise InputError(
+            "controller.kind = \"custom\": a user's law declares no gains to tune by default; name them with "
+            "--gain controller.params.NAME"
+        )
     if kind not in DEFAULT_GAINS:
         raise InputError(f"controller.kind = {kind!r} has no gains to tune; name them with --gain PATH")
-    # A funnel is one table or one per pose component: "*" covers both.
-    paths = [p.replace("funnels_s.", "funnels_s.*.").replace("funnels_v.", "funnels_v.*.") for p in DEFAULT_GAINS[kind]]
-    return [parse_gain(p, scenario, factor_range) for p in paths]
+    # A funnel is one table or one per pose component: the declared "*" covers both.
+    return [parse_gain(p, scenario, factor_range) for p in DEFAULT_GAINS[kind]]
 
 
 def tuned_text(base_text: str, values: dict[str, Any], name: str, note: str) -> str:

@@ -39,8 +39,9 @@ from ..models.disturbance import object_pose_norm, paper_delta_agent, paper_delt
 from ..models.object import object_regressor
 from .base import AgentContext, ControlOutput
 from .common import AgentObserver, QuaternionTrack, quaternion_error, quaternion_error_rate
+from .schema import Block, LawSchema, Offline, param
 
-__all__ = ["AdaptiveGains", "PaperDelta", "AdaptiveController", "reference_velocity"]
+__all__ = ["AdaptiveGains", "PaperDelta", "AdaptiveController", "SCHEMA", "reference_velocity"]
 
 
 @dataclass(frozen=True)
@@ -70,17 +71,64 @@ class AdaptiveGains:
     ``e_phi >= 0``; ``"canonical"`` takes ``w >= 0`` (can start at ``e_phi ~ -1``).
     """
 
-    k_p: float | Sequence[float] = 1.0
-    k_zeta: float | Sequence[float] = 1.0
-    K_v: float | Sequence[float] = 1.0
-    gamma_i: float = 1.0
-    gamma_O: float = 1.0
-    beta_i: float = 1.0
-    beta_O: float = 1.0
-    error: Literal["quaternion", "unwinding_free"] = "quaternion"
-    delta: PaperDelta | tuple[Callable, Callable] | None = None
-    projection: tuple | None = None
-    quaternion_sign: Literal["nearest", "canonical"] = "nearest"
+    k_p: float | Sequence[float] = param(
+        1.0,
+        kind="vector",
+        size=3,
+        unit="1/s",
+        positive=True,
+        tune=True,
+        doc="position error gain in v_f = pdot_d - k_p e_p (world x, y, z)",
+    )
+    k_zeta: float | Sequence[float] = param(
+        1.0,
+        kind="vector",
+        size=3,
+        unit="1/s",
+        positive=True,
+        tune=True,
+        doc="orientation error gain in v_f = omega_d + k_zeta e_eps",
+    )
+    K_v: float | Sequence[float] = param(
+        1.0,
+        kind="vector",
+        size="k",
+        unit="N s/m, N m s/rad",
+        positive=True,
+        tune=True,
+        doc="velocity error gain on e_vf = v_O - v_f, per task coordinate",
+    )
+    gamma_i: float = param(1.0, kind="real", positive=True, tune=True, doc="adaptation gain of the arm's theta_i^")
+    gamma_O: float = param(1.0, kind="real", positive=True, tune=True, doc="adaptation gain of the object's theta_O^")
+    beta_i: float = param(1.0, kind="real", positive=True, doc="adaptation gain of the arm's disturbance d_i^")
+    beta_O: float = param(1.0, kind="real", positive=True, doc="adaptation gain of the object's disturbance d_O^")
+    error: Literal["quaternion", "unwinding_free"] = param(
+        "quaternion",
+        kind="choice",
+        choices=("quaternion", "unwinding_free"),
+        doc='s = e_eps (main text) or e_phi e_eps (Remark "Unwinding")',
+    )
+    delta: PaperDelta | tuple[Callable, Callable] | None = param(
+        None,
+        kind="custom",
+        compiled=False,
+        annotation=Literal["none", "paper"],
+        scenario_default="none",
+        doc='disturbance model: "none", or "paper" (the structure of the paper\'s simulation.disturbances)',
+    )
+    projection: tuple | None = param(
+        None,
+        kind="custom",
+        scenario=False,
+        compiled=False,
+        doc="boxes ((lo_i, hi_i), (lo_O, hi_O)) for the estimates (Python API only)",
+    )
+    quaternion_sign: Literal["nearest", "canonical"] = param(
+        "nearest",
+        kind="choice",
+        choices=("nearest", "canonical"),
+        doc="zeta_O's first sign: nearest zeta_d (e_phi >= 0) or canonical (w >= 0)",
+    )
 
 
 def reference_velocity(
@@ -111,6 +159,8 @@ def reference_velocity(
 class AdaptiveController:
     """Agent controller implementing the adaptive quaternion law. See the module docstring."""
 
+    schema: LawSchema  # SCHEMA, set below
+
     def __init__(
         self,
         ctx: AgentContext,
@@ -127,7 +177,7 @@ class AdaptiveController:
             )
         if ctx.trajectory is None:
             raise InputError(f"agent {ctx.index}: the adaptive controller needs a desired trajectory")
-        self.ctx, self.g = ctx, gains
+        self.ctx, self.gains = ctx, gains
         self.task = arm.task
         self.observe = AgentObserver(ctx, update_on_failure)
         self.data = self.observe.data
@@ -138,14 +188,39 @@ class AdaptiveController:
         self.theta_O0 = np.array(ctx.obj.parameters() if theta_O0 is None else theta_O0, dtype=float)
         self.initialize(0.0, np.zeros(arm.nq), np.zeros(arm.nv))
 
+    def offline_data(self) -> dict:
+        """The law's offline data (:data:`SCHEMA`'s ``offline``): the estimates' start, the
+        paper's disturbance structure and the projection boxes (broadcast), ``None`` when absent.
+        Raises ``NotImplementedError`` for user delta functions (they have no compiled form)."""
+        g, p = self.gains, self.theta_i0.size
+        out: dict = {
+            "theta_i0": self.theta_i0,
+            "theta_O0": self.theta_O0,
+            "delta_paper": None,
+            "delta_object_norm": "pose",
+        }
+        if g.delta is not None:
+            if not isinstance(g.delta, PaperDelta):
+                raise NotImplementedError("the adaptive law's user delta functions (controller gains.delta)")
+            d = g.delta
+            out["delta_paper"] = np.array([d.omega_i, d.phase_i, d.omega_O, d.phase_O], dtype=float)
+            out["delta_object_norm"] = str(d.object_norm)
+        boxes = ((None, None), (None, None)) if g.projection is None else g.projection
+        for (lo, hi), name, m in zip(boxes, ("i", "O"), (p, 10)):
+            for bound, key in ((lo, "lo"), (hi, "hi")):
+                out[f"projection_{key}_{name}"] = (
+                    None if bound is None else np.broadcast_to(np.asarray(bound, dtype=float), (m,)).copy()
+                )
+        return out
+
     def initialize(self, t0: float, q0: np.ndarray, dq0: np.ndarray) -> None:
         """Reset the estimates to their initial values and restart the quaternion tracks."""
         k = self.task.dim
         self.theta_i = self.theta_i0.copy()
         self.theta_O = self.theta_O0.copy()
-        self.d_i: np.ndarray | None = np.zeros(k) if self.g.delta is not None else np.zeros(0)
-        self.d_O: np.ndarray | None = np.zeros(k) if self.g.delta is not None else np.zeros(0)
-        if self.g.delta is not None and not isinstance(self.g.delta, PaperDelta):
+        self.d_i: np.ndarray | None = np.zeros(k) if self.gains.delta is not None else np.zeros(0)
+        self.d_O: np.ndarray | None = np.zeros(k) if self.gains.delta is not None else np.zeros(0)
+        if self.gains.delta is not None and not isinstance(self.gains.delta, PaperDelta):
             # user-given delta functions: sizes learnt at the first call
             self.d_i = self.d_O = None
         self.zO, self.zd = QuaternionTrack(), QuaternionTrack()
@@ -156,7 +231,7 @@ class AdaptiveController:
 
     def _deltas(self, t, q, dq, est) -> tuple[np.ndarray, np.ndarray]:
         k = self.task.dim
-        dl = self.g.delta
+        dl = self.gains.delta
         if dl is None:
             return np.zeros((k, 0)), np.zeros((k, 0))
         if isinstance(dl, PaperDelta):
@@ -181,8 +256,8 @@ class AdaptiveController:
         self._project()
 
     def _project(self) -> None:
-        if self.g.projection is not None:
-            (lo_i, hi_i), (lo_O, hi_O) = self.g.projection
+        if self.gains.projection is not None:
+            (lo_i, hi_i), (lo_O, hi_O) = self.gains.projection
             np.clip(self.theta_i, lo_i, hi_i, out=self.theta_i)
             np.clip(self.theta_O, lo_O, hi_O, out=self.theta_O)
 
@@ -240,12 +315,12 @@ class AdaptiveController:
         assert ds is not None  # the constructor refused a context without a trajectory
         R = est.X_WO.rotation
         z_d = self.zd.update(ds.R)
-        if self.zO.z is None and self.g.quaternion_sign == "nearest":
+        if self.zO.z is None and self.gains.quaternion_sign == "nearest":
             z_O = self.zO.update(R, reference=z_d)
         else:
             z_O = self.zO.update(R)
         e6, v_f, vd_f, e_z = reference_velocity(
-            est.X_WO.translation, est.v_O, z_O, z_d, ds, self.kp, self.kz, self.g.error
+            est.X_WO.translation, est.v_O, z_O, z_d, ds, self.kp, self.kz, self.gains.error
         )
         e_vf = P.vec(est.v_O - v_f)
         v_ri = P.vec(est.J_O @ v_f)
@@ -274,9 +349,76 @@ class AdaptiveController:
         }
         w = J_Oi @ e_vf
         rates = (
-            -self.g.gamma_i * (Y_i.T @ w),
-            -self.g.gamma_O * (Y_O.T @ e_vf),
-            -self.g.beta_i * (delta_i.T @ w),
-            -self.g.beta_O * (delta_O.T @ e_vf),
+            -self.gains.gamma_i * (Y_i.T @ w),
+            -self.gains.gamma_O * (Y_O.T @ e_vf),
+            -self.gains.beta_i * (delta_i.T @ w),
+            -self.gains.beta_O * (delta_O.T @ e_vf),
         )
         return ControlOutput(tau, internals), rates
+
+
+#: The adaptive law's declaration (coopmanip.control.schema).
+SCHEMA = LawSchema(
+    family="adaptive",
+    kind="adaptive",
+    title="adaptive control with quaternion feedback (the paper's Section 3)",
+    gains=AdaptiveGains,
+    offline=(
+        Offline("theta_i0", "vector", "the arm's estimates at the start (its nominal inertial parameters)", size="p"),
+        Offline("theta_O0", "vector", "the object's estimates at the start (its nominal parameters)", size=10),
+        Offline(
+            "delta_paper",
+            "vector",
+            "the paper's disturbance structure: omega_i, phase_i, omega_O, phase_O",
+            size=4,
+            unit="rad/s, rad",
+            optional=True,
+        ),
+        Offline(
+            "delta_object_norm",
+            "choice",
+            "the object disturbance's norm",
+            choices=("pose", "pose_rate"),
+            cxx_type="ObjectNorm",
+        ),
+        Offline("projection_lo_i", "vector", "projection box of theta_i^, lower bounds", size="p", optional=True),
+        Offline("projection_hi_i", "vector", "projection box of theta_i^, upper bounds", size="p", optional=True),
+        Offline("projection_lo_O", "vector", "projection box of theta_O^, lower bounds", size=10, optional=True),
+        Offline("projection_hi_O", "vector", "projection box of theta_O^, upper bounds", size=10, optional=True),
+    ),
+    state=(
+        Block("theta_i", "p", "SI", "the arm's inertial parameter estimates theta_i^"),
+        Block("theta_O", 10, "SI", "the object's parameter estimates theta_O^"),
+        Block("d_i", "k?", "N, N m", "the arm's disturbance estimates d_i^ (with a disturbance model)"),
+        Block("d_O", "k?", "N, N m", "the object's disturbance estimates d_O^ (with a disturbance model)"),
+    ),
+    outputs=(
+        Block("e_p", 3, "m", "position error p_O - p_d (world)"),
+        Block("e_zeta", 4, "", "quaternion error zeta_d (x) zeta_O^+ = [e_phi, e_eps]"),
+        Block("e_vf", "k", "m/s, rad/s", "velocity error v_O - v_f in task coordinates"),
+        Block("u", "k", "N, N m", "end-effector wrench in task coordinates"),
+        Block("theta_hat", "p", "SI", "theta_i^ at this call"),
+        Block("theta_O_hat", 10, "SI", "theta_O^ at this call"),
+        Block("d_hat", "k?", "N, N m", "d_i^ at this call"),
+        Block("d_O_hat", "k?", "N, N m", "d_O^ at this call"),
+    ),
+    square_only=True,
+    cxx="AdaptiveController",
+    cxx_header="coopmanip/control/adaptive.hpp",
+)
+AdaptiveController.schema = SCHEMA
+
+
+def scenario_values(setup, values: dict) -> dict:
+    """The scenario's ``delta`` ("none" | "paper") as the law's: ``None`` or the run's
+    :class:`PaperDelta` (``setup.delta``, present when the plant has the paper's disturbances)."""
+    if values.get("delta") == "paper":
+        if setup.delta is None:
+            raise InputError(
+                'controller.delta = "paper" needs simulation.disturbances.kind = "paper" '
+                "(the controller knows the disturbance structure)"
+            )
+        values["delta"] = setup.delta
+    elif values.get("delta") == "none":
+        values["delta"] = None
+    return values

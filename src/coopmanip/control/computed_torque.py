@@ -23,16 +23,27 @@ from ..models.arm import task_dynamics
 from ..models.object import object_coriolis_matrix, object_gravity, object_mass_matrix
 from .base import AgentContext, ControlOutput
 from .common import AgentObserver, QuaternionTrack, quaternion_error
+from .schema import Block, LawSchema, param
 
-__all__ = ["ComputedTorqueGains", "ComputedTorque"]
+__all__ = ["ComputedTorqueGains", "ComputedTorque", "SCHEMA"]
 
 
 @dataclass(frozen=True)
 class ComputedTorqueGains:
     """PD gains on the object pose error (1/s^2, 1/s), scalars or 6-vectors ``[lin; ang]``."""
 
-    K_p: float | Sequence[float] = 100.0
-    K_d: float | Sequence[float] = 20.0
+    K_p: float | Sequence[float] = param(
+        100.0,
+        kind="vector",
+        size=6,
+        unit="1/s^2",
+        positive=True,
+        tune=True,
+        doc="stiffness of a = a_d - K_d (v_O - v_d) - K_p e, [lin; ang]",
+    )
+    K_d: float | Sequence[float] = param(
+        20.0, kind="vector", size=6, unit="1/s", positive=True, tune=True, doc="damping of the same, [lin; ang]"
+    )
 
 
 class ComputedTorque:
@@ -41,6 +52,8 @@ class ComputedTorque:
     ``ctx.obj`` and ``ctx.arm`` must be the *true* models for this baseline to
     mean "perfect knowledge".
     """
+
+    schema: LawSchema  # SCHEMA, set below
 
     def __init__(
         self, ctx: AgentContext, gains: ComputedTorqueGains = ComputedTorqueGains(), update_on_failure: bool = True
@@ -52,7 +65,7 @@ class ComputedTorque:
             )
         if ctx.trajectory is None:
             raise InputError(f"agent {ctx.index}: computed torque needs a desired trajectory")
-        self.ctx = ctx
+        self.ctx, self.gains = ctx, gains
         self.observe = AgentObserver(ctx, update_on_failure)
         self.Kp = np.broadcast_to(np.asarray(gains.K_p, dtype=float), (6,)).copy()
         self.Kd = np.broadcast_to(np.asarray(gains.K_d, dtype=float), (6,)).copy()
@@ -88,3 +101,20 @@ class ComputedTorque:
         if o.internal is not None:
             u = u + P.vec(o.internal)
         return ControlOutput(td.J.T @ u, {"e": e, "u": u})
+
+
+#: The computed-torque baseline's declaration (coopmanip.control.schema).
+SCHEMA = LawSchema(
+    kind="computed_torque",
+    title="computed torque on the exact model (a baseline: perfect knowledge of arms and object)",
+    gains=ComputedTorqueGains,
+    outputs=(
+        Block("e", 6, "m, rad", "pose error [p_O - p_d; -2 e_eps] (world)"),
+        Block("u", "k", "N, N m", "end-effector wrench in task coordinates"),
+    ),
+    model="true",
+    square_only=True,
+    cxx="ComputedTorque",
+    cxx_header="coopmanip/control/computed_torque.hpp",
+)
+ComputedTorque.schema = SCHEMA

@@ -8,8 +8,9 @@ from ..models.arm import gravity_torque
 from ..models.object import object_gravity
 from .base import AgentContext, ControlOutput
 from .common import AgentObserver
+from .schema import Block, LawSchema
 
-__all__ = ["GravityCompensation"]
+__all__ = ["GravityCompensation", "SCHEMA"]
 
 
 class GravityCompensation:
@@ -19,6 +20,8 @@ class GravityCompensation:
     computes from its own kinematics. A baseline and a test fixture: with
     exact models it holds the chain still.
     """
+
+    schema: LawSchema  # SCHEMA, set below
 
     def __init__(self, ctx: AgentContext, update_on_failure: bool = True):
         self.ctx = ctx
@@ -36,3 +39,15 @@ class GravityCompensation:
             u = u + P.vec(o.internal)
         tau = gravity_torque(c.arm, self.observe.data, q) + P.rows_of(o.est.J).T @ u
         return ControlOutput(tau, {"u": u})
+
+
+#: The gravity-compensation baseline's declaration (coopmanip.control.schema).
+SCHEMA = LawSchema(
+    kind="gravity_compensation",
+    title="gravity compensation of the arm and its share of the object (the floor)",
+    outputs=(Block("u", "k", "N, N m", "end-effector wrench in task coordinates"),),
+    needs_trajectory=False,
+    cxx="GravityCompensation",
+    cxx_header="coopmanip/control/gravity.hpp",
+)
+GravityCompensation.schema = SCHEMA

@@ -13,40 +13,18 @@ the task coordinates, funnels ``rho_k(t) = A_k exp(-l_k t) + rho_inf_k``:
 :meth:`PPCController.initialize` sets the funnels from the first reading and
 refuses to start when an initial error is not strictly inside
 its funnel or, for spatial tasks, when ``max |theta_d| + rho_theta(0) >=
-pi/2`` (Step I-a); by default (``on_funnel_exit = "stop"``, the printed law)
-it stops the run (``FunnelViolation``) with time, coordinate and ratio
-``|e| / rho`` if a funnel is left, and never clips.
+pi/2`` (Step I-a); it stops the run (``FunnelViolation``) with time,
+coordinate and ratio ``|e| / rho`` if a funnel is left, and never clips.
 
-Options of the authors' experiment code (MatteoMast/widowx, ``windowx_PPC.py``;
-reading notes, "The authors' experiment PPC, as coded"), all off by default:
-
-* ``on_funnel_exit = "clip"``: ``xi_s`` and ``xi_v`` are clipped to
-  ``+-xi_s_max`` / ``+-xi_v_max`` (the authors: 0.9999 and 0.99) instead of
-  stopping; the law then goes on with ``eps`` and ``r`` of the clipped ratio
-  (``|eps_s| <= ln(19999)`` = 9.9, ``r_s <= 5000``). The internals
-  ``xi_clipped = [pose coordinates clipped, velocity coordinates clipped]``
-  say at every call how many were clipped; the first clipping is logged as a
-  warning, and the loop counts them over every call (``control_clipped``).
-  The recorded ``e_s``, ``e_v`` are the true errors, so the funnel ratios
-  reported for the run show how far outside the funnels it went.
-* ``friction_feedforward = tau_c`` (N m per joint): ``tau += tau_c *
-  sign(qdot_des)`` with ``qdot_des = J^-1 J_Oi J_O(eta_O)^-1 (-e_s)``, the
-  joint velocity that moves the object straight back to the desired pose
-  (``J``: the agent's end-effector Jacobian in task rows, pseudo-inverse for
-  redundant arms; ``J_Oi``: its grasp Jacobian, ``v_i = J_Oi v_O``; the
-  authors' ``J_1o`` maps the other way, so their ``J_1o^-1`` is our ``J_Oi``).
-  Only the agent's own reading and model enter (decentralized).
-* ``torque_norm_stop = L`` (N m): the law raises :class:`TorqueNormStop`
-  (a :class:`ControllerStop`: time, quantity ``"|tau|"``, value) when the
-  norm of its own torque vector ``J^T u`` (before the feed-forward and the
-  saturation, as the authors' code checks it) exceeds ``L``. The authors'
-  loop stopped both arms when either norm exceeded 10 N m; here agents do not
-  communicate, so the agent that sees it stops the run.
+The law is written as its steps (:meth:`PPCController.errors`,
+:meth:`~PPCController.command`) so that a variant can change what happens between
+them: the authors' experiment code clips instead of stopping
+(:mod:`coopmanip.control.ppc_authors`).
 """
 
 from __future__ import annotations
 
-import logging
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -57,34 +35,29 @@ from ..conventions import euler_rate_matrix, euler_rate_matrix_dot, rpy_from_mat
 from ..errors import InputError
 from ..models.task import TaskSpace
 from .base import AgentContext, ControllerStop, ControlOutput
-from .common import AgentObserver, redundancy_torque
+from .common import AgentObserver, Observation, redundancy_torque
+from .schema import Block, LawSchema, Offline, param
 
 __all__ = [
     "Funnel",
     "PPCGains",
+    "PPCErrors",
     "FunnelViolation",
-    "TorqueNormStop",
     "PPCController",
-    "python_only_options",
+    "SCHEMA",
     "pose_error",
+    "inv_JO",
+    "as_ppc",
     "transformed_error",
     "reference_velocity",
     "reference_velocity_dot",
     "paper_ppc_gains",
     "earlier_ppc_gains",
-    "refuse_uncompiled_options",
-    "friction_direction",
 ]
-
-log = logging.getLogger(__name__)
 
 
 class FunnelViolation(ControllerStop):
     """An error reached or left its funnel (``|e_k| >= rho_k``)."""
-
-
-class TorqueNormStop(ControllerStop):
-    """The agent's torque vector norm exceeded ``PPCGains.torque_norm_stop`` (the authors' safety stop)."""
 
 
 @dataclass(frozen=True)
@@ -115,67 +88,52 @@ class Funnel:
 
 @dataclass(frozen=True)
 class PPCGains:
-    """Gains, one pose funnel and one velocity funnel per task coordinate,
-    the horizon (s) over which the pitch condition is checked, and the
-    null-space posture/damping gains used by redundant arms.
+    """The PPC's gains: one pose and one velocity funnel per task coordinate, the horizon
+    of the pitch condition and the null-space posture/damping of redundant arms."""
 
-    The authors' experiment options (module docstring): ``on_funnel_exit``
-    (``"stop"``, the printed law, or ``"clip"`` at ``xi_s_max``, ``xi_v_max``),
-    ``friction_feedforward`` (N m per joint, or one value for all; ``None``:
-    none) and ``torque_norm_stop`` (N m; ``None``: none).
-    """
-
-    g_s: float
-    g_v: float
-    funnels_s: Sequence[Funnel]
-    funnels_v: Sequence[Funnel]
-    pitch_horizon: float = 60.0
-    k_posture: float = 10.0
-    k_damping: float = 2.0
-    on_funnel_exit: Literal["stop", "clip"] = "stop"
-    xi_s_max: float = 0.9999
-    xi_v_max: float = 0.99
-    friction_feedforward: float | Sequence[float] | None = None
-    torque_norm_stop: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.on_funnel_exit not in ("stop", "clip"):
-            raise InputError(f'PPC on_funnel_exit {self.on_funnel_exit!r}: use "stop" or "clip"')
-        for name in ("xi_s_max", "xi_v_max"):
-            x = getattr(self, name)
-            if not 0.0 < x < 1.0:
-                raise InputError(f"PPC {name} = {x}: must be in (0, 1) (the ratio |e| / rho it clips at)")
-        ff = self.friction_feedforward
-        if ff is not None and not np.all(np.isfinite(ff) & (np.asarray(ff, dtype=float) >= 0)):
-            raise InputError("PPC friction_feedforward: give non-negative torques (N m), one per joint or one for all")
-        L = self.torque_norm_stop
-        if L is not None and not (np.isfinite(L) and L > 0):
-            raise InputError(f"PPC torque_norm_stop = {L}: must be a positive torque norm (N m)")
-
-
-#: The :class:`PPCGains` fields of the authors' experiment options, with their off values.
-_PYTHON_ONLY = {"on_funnel_exit": "stop", "friction_feedforward": None, "torque_norm_stop": None}
-
-
-def python_only_options(gains: PPCGains) -> list[str]:
-    """The experiment options set in ``gains`` (:data:`_PYTHON_ONLY`), which only the Python law has."""
-    # "is not None" for the optional ones: a feed-forward may be an array, whose != is elementwise.
-    return [
-        k
-        for k, off in _PYTHON_ONLY.items()
-        if (getattr(gains, k) is not None if off is None else getattr(gains, k) != off)
-    ]
-
-
-def refuse_uncompiled_options(controller: object, agent: int) -> None:
-    """Raise a one-line :class:`InputError` when ``controller`` is a PPC law that uses an option the
-    compiled core lacks (:func:`python_only_options`); any other controller passes."""
-    opts = python_only_options(controller.g) if isinstance(controller, PPCController) else []
-    if opts:
-        raise InputError(
-            f'implementation "compiled": agent {agent}\'s PPC sets controller.{opts[0]}, which the compiled core '
-            'does not have; use implementation = "python"'
-        )
+    g_s: float = param(
+        kind="real",
+        unit="m^2/s",
+        positive=True,
+        tune=True,
+        compiled=True,
+        doc="pose gain: v_r = -g_s J_O^-1 rho_s^-1 r_s eps_s (rad^2/s on angles)",
+    )
+    g_v: float = param(
+        kind="real",
+        unit="N m/s",
+        positive=True,
+        tune=True,
+        doc="velocity gain: u_i = -g_v J_Mi rho_v^-1 r_v eps_v (N m rad/s on angles)",
+    )
+    funnels_s: Sequence[Funnel] = param(
+        kind="funnels",
+        unit="m, rad",
+        tune="decay",
+        doc="pose funnels rho_s: one table for all task coordinates or one each",
+    )
+    funnels_v: Sequence[Funnel] = param(
+        kind="funnels",
+        unit="m/s, rad/s",
+        tune="decay",
+        doc="velocity funnels rho_v: one table for all task coordinates or one each",
+    )
+    pitch_horizon: float = param(
+        60.0,
+        kind="real",
+        unit="s",
+        positive=True,
+        compiled=False,
+        optional=True,
+        scenario_default=None,
+        doc="horizon of the pitch condition max |theta_d| + rho_theta(0) < pi/2 (scenarios: the run's duration)",
+    )
+    k_posture: float = param(
+        10.0, kind="real", unit="N m/rad", nonnegative=True, doc="null-space posture stiffness (redundant arms)"
+    )
+    k_damping: float = param(
+        2.0, kind="real", unit="N m s/rad", nonnegative=True, doc="null-space joint damping (redundant arms)"
+    )
 
 
 def paper_ppc_gains(task: TaskSpace, g_s: float = 0.005, g_v: float = 10.0) -> PPCGains:
@@ -203,7 +161,7 @@ def transformed_error(e: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, np.nd
     return xi, np.log((1.0 + xi) / (1.0 - xi)), 2.0 / (1.0 - xi * xi)
 
 
-def _inv_JO(task: TaskSpace, eta_O: np.ndarray) -> np.ndarray:
+def inv_JO(task: TaskSpace, eta_O: np.ndarray) -> np.ndarray:
     """``J_O(eta_O)^-1 = diag(I3, T(eta_O))`` restricted to the task (k x k)."""
     Ji = np.eye(6)
     Ji[3:, 3:] = euler_rate_matrix(eta_O)
@@ -213,7 +171,7 @@ def _inv_JO(task: TaskSpace, eta_O: np.ndarray) -> np.ndarray:
 def reference_velocity(task, e_s, rho_s, eta_O, g_s) -> np.ndarray:
     """``v_r = -g_s J_O(eta_O)^-1 rho_s^-1 r_s eps_s`` (task coordinates)."""
     _, eps, r = transformed_error(e_s, rho_s)
-    return -g_s * _inv_JO(task, eta_O) @ (r * eps / rho_s)
+    return -g_s * inv_JO(task, eta_O) @ (r * eps / rho_s)
 
 
 def reference_velocity_dot(task, e_s, rho_s, rho_s_dot, eta_O, v_O, xd_dot, g_s) -> np.ndarray:
@@ -234,14 +192,28 @@ def reference_velocity_dot(task, e_s, rho_s, rho_s_dot, eta_O, v_O, xd_dot, g_s)
     Td = euler_rate_matrix_dot(eta_O, eta_dot)
     Jid = np.zeros((6, 6))
     Jid[3:, 3:] = Td
-    return -g_s * (_inv_JO(task, eta_O) @ a_dot + task.mat(Jid) @ a)
+    return -g_s * (inv_JO(task, eta_O) @ a_dot + task.mat(Jid) @ a)
+
+
+class PPCErrors:
+    """One control instant's observation and errors (:meth:`PPCController.errors`): the
+    funnels ``rho_s``, ``rho_v`` at ``t``, the observation, ``e_s`` and ``eta_O`` (rad), and
+    the object twist ``v_O`` in task coordinates."""
+
+    __slots__ = ("t", "rho_s", "rho_v", "obs", "e_s", "eta_O", "v_O")
+
+    def __init__(self, t, rho_s, rho_v, obs: Observation, e_s, eta_O, v_O):
+        self.t, self.rho_s, self.rho_v, self.obs = t, rho_s, rho_v, obs
+        self.e_s, self.eta_O, self.v_O = e_s, eta_O, v_O
 
 
 class PPCController:
     """Agent controller implementing the prescribed-performance law. See the module docstring."""
 
+    schema: LawSchema  # SCHEMA, set below
+
     def __init__(self, ctx: AgentContext, gains: PPCGains, update_on_failure: bool = True):
-        self.ctx, self.g = ctx, gains
+        self.ctx, self.gains = ctx, gains
         self.task = ctx.arm.task
         k = self.task.dim
         if len(gains.funnels_s) != k or len(gains.funnels_v) != k:
@@ -256,18 +228,26 @@ class PPCController:
         self.l_v = np.array([f.decay for f in gains.funnels_v])
         self.inf_s = np.array([f.rho_inf for f in gains.funnels_s])
         self.inf_v = np.array([f.rho_inf for f in gains.funnels_v])
-        ff = gains.friction_feedforward
-        self.tau_comp: np.ndarray | None = None
-        if ff is not None:
-            try:
-                self.tau_comp = np.broadcast_to(np.asarray(ff, dtype=float), (ctx.arm.nv,)).copy()
-            except ValueError:
-                raise InputError(
-                    f"agent {ctx.index}: friction_feedforward has {np.size(ff)} values for {ctx.arm.nv} joints; "
-                    "give one per joint or one for all"
-                ) from None
-        #: control calls at which ``xi_s`` / ``xi_v`` were clipped (``on_funnel_exit = "clip"``)
-        self.clipped_calls = 0
+
+    @functools.cached_property
+    def theta_bar(self) -> float:
+        """``max |theta_d|`` over ``[0, pitch_horizon]`` sampled at 20 Hz (rad; offline, 0 for planar tasks)."""
+        if not self.task.is_spatial:
+            return 0.0
+        traj = self.ctx.trajectory
+        assert traj is not None  # the constructor refused a context without a trajectory
+        h = self.gains.pitch_horizon
+        ts = np.linspace(0.0, h, int(h * 20) + 1)
+        return float(max(abs(traj.sample(t).eta[1]) for t in ts))
+
+    def offline_data(self) -> dict:
+        """The law's offline data (:data:`SCHEMA`'s ``offline``): ``theta_bar`` and the
+        null-space posture ``q_posture`` (the arm's home; empty for square arms)."""
+        arm = self.ctx.arm
+        return {
+            "theta_bar": self.theta_bar,
+            "q_posture": np.asarray(arm.home(), dtype=float) if arm.is_redundant else np.zeros(0),
+        }
 
     def rho(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Pose and velocity funnels at ``t`` (after :meth:`initialize`)."""
@@ -283,13 +263,13 @@ class PPCController:
         """
         o = self.observe(t0, q0, dq0)
         assert o.desired is not None  # the constructor refused a context without a trajectory
-        P, g = self.task, self.g
+        P, g = self.task, self.gains
         e_s, eta_O = pose_error(P, o.est.X_WO.translation, o.est.X_WO.rotation, o.desired.p, o.desired.eta)
         v_O = P.vec(o.est.v_O)
         self._start(t0, e_s, lambda rho_s0: v_O - reference_velocity(P, e_s, rho_s0, eta_O, g.g_s))
 
     def _start(self, t0: float, e_s: np.ndarray, e_v_of) -> None:
-        g, names = self.g, self.task.coordinate_names
+        g, names = self.gains, self.task.coordinate_names
         n_s = float(np.linalg.norm(e_s))
         self.A_s = np.array([f.amplitude(e, n_s) for f, e in zip(g.funnels_s, e_s)])
         rho_s0 = self.A_s + self.inf_s
@@ -307,10 +287,7 @@ class PPCController:
                     abs(e) / r,
                 )
         if self.task.is_spatial:
-            traj = self.ctx.trajectory
-            assert traj is not None  # the constructor refused a context without a trajectory
-            ts = np.linspace(0.0, g.pitch_horizon, int(g.pitch_horizon * 20) + 1)
-            theta_bar = max(abs(traj.sample(t).eta[1]) for t in ts)
+            theta_bar = self.theta_bar
             k_th = self.task.coordinate_names.index("pitch")
             if theta_bar + rho_s0[k_th] >= np.pi / 2:
                 raise FunnelViolation(
@@ -335,105 +312,95 @@ class PPCController:
                     abs(e) / r,
                 )
 
-    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
-        c, arm, d, P, g = self.ctx, self.ctx.arm, self.data, self.task, self.g
+    # --- the law's steps ------------------------------------------------------------------
+
+    def errors(self, t: float, q: np.ndarray, dq: np.ndarray) -> PPCErrors:
+        """The funnels at ``t``, the observation of ``(q, dq)``, the pose error and the twist."""
         rho_s, rho_v = self.rho(t)
         o = self.observe(t, q, dq)
         est, ds = o.est, o.desired
         assert ds is not None  # the constructor refused a context without a trajectory
-        R = est.X_WO.rotation
-        e_s, eta_O = pose_error(P, est.X_WO.translation, R, ds.p, ds.eta)
-        v_O = P.vec(est.v_O)
-        names = P.coordinate_names
-        clip = g.on_funnel_exit == "clip"
-        ratio_s = np.abs(e_s) / rho_s
-        n_clip_s = n_clip_v = 0
-        e_s_law = e_s  # the error the law sees: e_s itself, or rho_s xi_s with xi_s clipped
-        if clip:
-            over = ratio_s > g.xi_s_max
-            n_clip_s = int(np.count_nonzero(over))
-            if n_clip_s:
-                e_s_law = np.clip(e_s / rho_s, -g.xi_s_max, g.xi_s_max) * rho_s
-        elif np.any(ratio_s >= 1.0):
-            k = int(np.argmax(ratio_s))
+        e_s, eta_O = pose_error(self.task, est.X_WO.translation, est.X_WO.rotation, ds.p, ds.eta)
+        return PPCErrors(t, rho_s, rho_v, o, e_s, eta_O, self.task.vec(est.v_O))
+
+    def stop_outside(self, t: float, which: Literal["e_s", "e_v"], e: np.ndarray, rho: np.ndarray) -> None:
+        """Raise :class:`FunnelViolation` when ``|e_k| >= rho_k`` for a coordinate (the worst one named)."""
+        ratio = np.abs(e) / rho
+        if np.any(ratio >= 1.0):
+            k = int(np.argmax(ratio))
+            name = self.task.coordinate_names[k]
+            what = "pose" if which == "e_s" else "velocity"
             raise FunnelViolation(
-                f"agent {c.index}: pose error e_s[{names[k]}] left its funnel at t = {t:.4f} s "
-                f"(|e|/rho = {ratio_s[k]:.4f})",
+                f"agent {self.ctx.index}: {what} error {which}[{name}] left its funnel at t = {t:.4f} s "
+                f"(|e|/rho = {ratio[k]:.4f})",
                 t,
-                f"e_s[{names[k]}]",
-                float(ratio_s[k]),
+                f"{which}[{name}]",
+                float(ratio[k]),
             )
-        v_r = reference_velocity(P, e_s_law, rho_s, eta_O, g.g_s)
-        e_v = v_O - v_r
-        ratio_v = np.abs(e_v) / rho_v
-        e_v_law = e_v
-        if clip:
-            n_clip_v = int(np.count_nonzero(ratio_v > g.xi_v_max))
-            if n_clip_v:
-                e_v_law = np.clip(e_v / rho_v, -g.xi_v_max, g.xi_v_max) * rho_v
-            if n_clip_s or n_clip_v:
-                self._note_clip(t, names, ratio_s, ratio_v)
-        elif np.any(ratio_v >= 1.0):
-            k = int(np.argmax(ratio_v))
-            raise FunnelViolation(
-                f"agent {c.index}: velocity error e_v[{names[k]}] left its funnel at t = {t:.4f} s "
-                f"(|e|/rho = {ratio_v[k]:.4f})",
-                t,
-                f"e_v[{names[k]}]",
-                float(ratio_v[k]),
-            )
-        _, eps_v, r_v = transformed_error(e_v_law, rho_v)
+
+    def command(self, s: PPCErrors, e_v: np.ndarray, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, tau)``: the end-effector wrench in task coordinates (N, N m) from the velocity
+        error ``e_v`` the law acts on, and the joint torques (N m) with the null-space term."""
+        P, g, o = self.task, self.gains, s.obs
+        _, eps_v, r_v = transformed_error(e_v, s.rho_v)
         J_M = P.mat(o.J_M)
-        u = -g.g_v * J_M @ (r_v * eps_v / rho_v)
+        u = -g.g_v * J_M @ (r_v * eps_v / s.rho_v)
         if o.internal is not None:
             u = u + P.vec(o.internal)
-        J = P.rows_of(est.J)
-        tau = J.T @ u + redundancy_torque(arm, d, q, dq, g.k_posture, g.k_damping)
-        internals = {"e_s": e_s, "rho_s": rho_s, "e_v": e_v, "rho_v": rho_v, "v_r": v_r, "u": u}
-        L = g.torque_norm_stop
-        if L is not None:
-            # The norm of the law's own torque, before the friction feed-forward, as the authors' code checks it.
-            n = float(np.linalg.norm(tau))
-            if n > L:
-                raise TorqueNormStop(
-                    f"agent {c.index}: torque norm |tau| = {n:.4g} N m exceeds torque_norm_stop = {L:g} N m "
-                    f"at t = {t:.4f} s",
-                    t,
-                    "|tau|",
-                    n,
-                )
-        if self.tau_comp is not None:
-            qdot_des = friction_direction(P, J, P.mat(est.J_O), eta_O, e_s)
-            tau = tau + self.tau_comp * np.sign(qdot_des)
-            internals["qdot_des"] = qdot_des
-        if clip:
-            internals["xi_clipped"] = np.array([n_clip_s, n_clip_v], dtype=float)
-        return ControlOutput(tau, internals)
+        J = P.rows_of(o.est.J)
+        tau = J.T @ u + redundancy_torque(self.ctx.arm, self.data, q, dq, g.k_posture, g.k_damping)
+        return u, tau
 
-    def _note_clip(self, t: float, names, ratio_s: np.ndarray, ratio_v: np.ndarray) -> None:
-        self.clipped_calls += 1
-        if self.clipped_calls == 1:  # the first one is logged; the loop counts them all (control_clipped)
-            ks, kv = int(np.argmax(ratio_s)), int(np.argmax(ratio_v))
-            log.warning(
-                "agent %d: xi clipped (on_funnel_exit = clip) first at t = %.4f s: |e_s|/rho_s[%s] = %.4g, "
-                "|e_v|/rho_v[%s] = %.4g; the printed law would have stopped",
-                self.ctx.index,
-                t,
-                names[ks],
-                ratio_s[ks],
-                names[kv],
-                ratio_v[kv],
-            )
+    def __call__(self, t: float, q: np.ndarray, dq: np.ndarray) -> ControlOutput:
+        s = self.errors(t, q, dq)
+        self.stop_outside(t, "e_s", s.e_s, s.rho_s)
+        v_r = reference_velocity(self.task, s.e_s, s.rho_s, s.eta_O, self.gains.g_s)
+        e_v = s.v_O - v_r
+        self.stop_outside(t, "e_v", e_v, s.rho_v)
+        u, tau = self.command(s, e_v, q, dq)
+        return ControlOutput(tau, {"e_s": s.e_s, "rho_s": s.rho_s, "e_v": e_v, "rho_v": s.rho_v, "v_r": v_r, "u": u})
 
 
-def friction_direction(task: TaskSpace, J: np.ndarray, J_Oi: np.ndarray, eta_O: np.ndarray, e_s: np.ndarray):
-    """``qdot_des = J^-1 J_Oi J_O(eta_O)^-1 (-e_s)`` (rad/s per unit error): the joint velocity that moves
-    the object straight back along ``-e_s``; its sign is the direction of the friction feed-forward.
+#: The PPC law's declaration (coopmanip.control.schema).
+SCHEMA = LawSchema(
+    family="ppc",
+    kind="ppc",
+    title="prescribed-performance control (the paper's Section 4)",
+    gains=PPCGains,
+    offline=(
+        Offline("theta_bar", "real", "max |theta_d| over the pitch horizon (0 for planar tasks)", unit="rad"),
+        Offline(
+            "q_posture",
+            "vector",
+            "posture of the null-space term: the arm's home (empty for square arms)",
+            size="nq?",
+            unit="rad",
+        ),
+    ),
+    outputs=(
+        Block("e_s", "k", "m, rad", "pose error x_O - x_d (angles wrapped)"),
+        Block("rho_s", "k", "m, rad", "pose funnels"),
+        Block("e_v", "k", "m/s, rad/s", "velocity error v_O - v_r"),
+        Block("rho_v", "k", "m/s, rad/s", "velocity funnels"),
+        Block("v_r", "k", "m/s, rad/s", "reference velocity"),
+        Block("u", "k", "N, N m", "end-effector wrench in task coordinates"),
+    ),
+    cxx="PPCController",
+    cxx_header="coopmanip/control/ppc.hpp",
+)
+PPCController.schema = SCHEMA
 
-    ``J`` (k x n): the end-effector Jacobian in task rows; ``J_Oi`` (k x k): the grasp Jacobian in
-    task rows (``v_i = J_Oi v_O``); ``e_s`` in task coordinates. Pseudo-inverse for redundant arms.
-    """
-    v_i = J_Oi @ (_inv_JO(task, eta_O) @ -e_s)
-    if J.shape[0] == J.shape[1]:
-        return np.linalg.solve(J, v_i)
-    return np.linalg.pinv(J) @ v_i
+
+def as_ppc(controller: object) -> PPCController | None:
+    """The paper's PPC law of ``controller``: itself, the one a variant wraps (``.ppc``), or ``None``."""
+    if isinstance(controller, PPCController):
+        return controller
+    inner = getattr(controller, "ppc", None)
+    return inner if isinstance(inner, PPCController) else None
+
+
+def scenario_values(setup, values: dict) -> dict:
+    """``pitch_horizon`` left out of a scenario: the run's duration."""
+    if values.get("pitch_horizon") is None:
+        values["pitch_horizon"] = setup.duration
+    return values

@@ -86,6 +86,11 @@ class ArmModel:
         return self.model.nv
 
     @property
+    def nparams(self) -> int:
+        """Size of :func:`inertial_parameters`: 10 per body, then one armature per degree of freedom."""
+        return 10 * (self.model.njoints - 1) + self.model.nv
+
+    @property
     def is_redundant(self) -> bool:
         return self.nv > self.task.dim
 

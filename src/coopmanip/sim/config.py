@@ -90,7 +90,8 @@ class SimulationConfig:
     the physics engine, ``"pinocchio"`` (the exact plant) or ``"mujoco"``
     (see :mod:`coopmanip.sim.engines`; RK4 only, no Coulomb friction).
     ``implementation``: ``"python"`` (the reference) or ``"compiled"`` (the
-    same loop in C++; Pinocchio engine only). ``chain_solver``: how the plant
+    same loop in C++; Pinocchio engine only), ``implementation_reason`` why (the reason of
+    ``coopmanip.sim.compiled.decide``, recorded in the results). ``chain_solver``: how the plant
     solves the closed chain (:data:`~coopmanip.sim.plant.CHAIN_SOLVERS`);
     ``None`` picks each implementation's faster one (:meth:`solver`).
 
@@ -119,6 +120,7 @@ class SimulationConfig:
     log_dense_until: float = 0.0
     backend: str = "pinocchio"
     implementation: str = "python"
+    implementation_reason: str = ""
     chain_solver: str | None = None
     control: str = "sampled"
     integrator: str = "dopri5"
@@ -140,17 +142,12 @@ class SimulationConfig:
             raise InputError('backend "mujoco" integrates with MuJoCo\'s RK4 only; use scheme = "rk4"')
         if self.implementation not in IMPLEMENTATIONS:
             raise InputError(f"implementation must be one of {', '.join(IMPLEMENTATIONS)}, not {self.implementation!r}")
-        if self.implementation == "compiled" and self.backend != "pinocchio":
-            raise InputError(
-                'implementation "compiled" runs the Pinocchio plant only; use backend = "pinocchio" '
-                'or implementation = "python"'
-            )
         if self.chain_solver is not None and self.chain_solver not in CHAIN_SOLVERS:
             raise InputError(f"chain_solver must be one of {', '.join(CHAIN_SOLVERS)}, not {self.chain_solver!r}")
         if not (isinstance(self.log_every, int) and self.log_every >= 1):
             raise InputError("log_every must be a positive integer")
         self._check_control_model()
-        self.control_every()
+        object.__setattr__(self, "_control_every", self._steps_per_control())
 
     def _check_control_model(self) -> None:
         if self.control not in CONTROL_MODELS:
@@ -174,11 +171,6 @@ class SimulationConfig:
                 'control = "continuous" reads ideal sensors (noise, quantization and delay are sampled-data '
                 'effects); remove [simulation.sensor] or use control = "sampled"'
             )
-        if self.implementation == "compiled" and self.integrator != "dopri5":
-            raise InputError(
-                f'integrator = "{self.integrator}" runs in the Python implementation (SciPy); '
-                'use implementation = "python" or integrator = "dopri5"'
-            )
 
     def solver(self) -> str:
         """The chain solver asked for: ``chain_solver``, else the implementation's faster one.
@@ -196,8 +188,17 @@ class SimulationConfig:
         """Integration steps of the run."""
         return int(round(self.duration / self.dt))
 
+    @property
     def control_every(self) -> int:
         """Integration steps per control period (1 in continuous time: every logged grid step)."""
+        return self._control_every  # type: ignore[attr-defined]
+
+    @property
+    def control_period(self) -> float:
+        """The control period (s): ``control_every * dt`` (in continuous time the logging step)."""
+        return self.control_every * self.dt
+
+    def _steps_per_control(self) -> int:
         if self.control == "continuous":
             return 1
         rate = self.control_rate if self.control_rate is not None else 1.0 / self.dt
@@ -225,9 +226,9 @@ class SimulationConfig:
                 'backend "mujoco" models no Coulomb joint friction; set the arms\' '
                 'truth.coulomb_friction to 0 or use backend = "pinocchio"'
             )
-        if plant.static_friction is not None and (self.backend, self.implementation) != ("pinocchio", "python"):
-            msg = 'static joint friction (truth.static_friction) runs on backend "pinocchio", implementation "python"'
-            raise InputError(f"{msg} only; set those, or static_friction = 0")
+        if plant.static_friction is not None and self.backend != "pinocchio":
+            raise InputError('static joint friction (truth.static_friction) runs on backend "pinocchio" only; '
+                             "set it, or static_friction = 0")
         if plant.static_friction is not None and self.control == "continuous":
             raise InputError(
                 "static joint friction (truth.static_friction) switches between sticking and sliding once per "

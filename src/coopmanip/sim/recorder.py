@@ -60,10 +60,11 @@ def run_attrs(plant: PlantModel, config: SimulationConfig, wall_s: float, backen
         "duration_s": float(config.duration),
         "dt": config.dt,
         "control": config.control,
-        "control_period_s": config.control_every() * config.dt if config.control == "sampled" else 0.0,
+        "control_period_s": config.control_period if config.control == "sampled" else 0.0,
         "scheme": config.scheme,
         "backend": backend,
         "implementation": implementation,
+        "implementation_reason": config.implementation_reason,
         "chain_solver": plant.chain_solver(config.solver()) if backend == "pinocchio" else "",
         "drift_tolerance": float(config.drift_tolerance),
         "task_coordinates": ",".join(plant.arms[0].task.coordinate_names),
@@ -108,7 +109,7 @@ class Recorder:
             for a in plant.arms
         ]
         self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
-        self.tail: deque = deque(maxlen=TAIL_PERIODS * config.control_every())
+        self.tail: deque = deque(maxlen=TAIL_PERIODS * config.control_every)
 
     def record(self, t: float, q: np.ndarray, v: np.ndarray, step: EngineStep, bank: AgentBank) -> float:
         """Log the state at ``t`` (s) with the step's grasp wrenches; returns the constraint residual."""

@@ -5,7 +5,7 @@ One loop, small named parts: :class:`~coopmanip.sim.agents.AgentBank`
 :mod:`~coopmanip.sim.engines` (the exact Pinocchio plant or MuJoCo),
 :class:`~coopmanip.sim.recorder.Recorder` (preallocated logs, the result) and
 :class:`~coopmanip.sim.events.EventLog`. The plant integrates at ``dt``;
-controllers run every ``control_every()`` steps. Failures, funnels left,
+controllers run every ``control_every`` steps (one ``control_period``). Failures, funnels left,
 drift and non-finite states are recorded as events with time and value;
 none is silent.
 """
@@ -81,7 +81,7 @@ def simulate(
     rec = Recorder(plant, data, config, trajectory, distribution)
     events = EventLog(config.drift_tolerance)
     forcing = make_forcing(plant, bank, disturbances)
-    dt, every, n_steps = config.dt, config.control_every(), config.n_steps
+    dt, every, n_steps = config.dt, config.control_every, config.n_steps
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     status = "completed"
     wall0 = _time.perf_counter()

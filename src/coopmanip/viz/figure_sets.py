@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from ..control.schema import family_of
 from ..io.results import SimulationResult
 from .adaptive import _adaptation_figure, adaptive_figures
 from .data import _ADAPTIVE_KEYS, _PPC_KEYS, _has
@@ -55,12 +56,13 @@ def scenario_figures(
     want = family
     if want == "none":
         return []
+    law = family_of(controller) if controller is not None else "other"  # a variant draws its law's figures
     if want == "auto":
-        want = controller if controller in ("adaptive", "ppc") else "generic"
+        want = law if law in ("adaptive", "ppc") else "generic"
     needs = {
         "adaptive": _ADAPTIVE_KEYS,
         "ppc": _PPC_KEYS,
-        "experiment": (_ADAPTIVE_KEYS if controller == "adaptive" else _PPC_KEYS if controller == "ppc" else None),
+        "experiment": (_ADAPTIVE_KEYS if law == "adaptive" else _PPC_KEYS if law == "ppc" else None),
     }
     if want in needs:
         keys = needs[want]
@@ -85,5 +87,5 @@ def scenario_figures(
         files = ppc_figures(result, outdir, name)
     else:
         assert controller is not None  # needs["experiment"] is None without a controller: drawn as generic
-        files = experiment_figures(result, outdir, name, controller, true_params=true_params or None)
+        files = experiment_figures(result, outdir, name, law, true_params=true_params or None)
     return files + state_figures(result, outdir, name)

@@ -8,63 +8,29 @@
 //
 // with explicit-Euler adaptation at the control instants (the derivatives of step k are
 // applied at the start of step k+1, with h = t_k+1 - t_k). Square arms only.
+// Parameters, outputs and state: coopmanip/control/law_params.hpp (generated from the
+// Python declaration, coopmanip.control.adaptive.SCHEMA).
 #pragma once
 
-#include "coopmanip/control/common.hpp"
+#include "coopmanip/control/law_params.hpp"
 #include "coopmanip/control/regressor.hpp"
-#include "coopmanip/disturbances.hpp"
 
 namespace coopmanip
 {
   namespace control
   {
-    /// The paper's known disturbance structure (PaperDelta), rad/s and rad.
-    struct PaperDelta
-    {
-      double omega_i, phase_i, omega_O, phase_O;
-      ObjectNorm object_norm = ObjectNorm::Pose;
-    };
-
-    enum class AdaptiveError
-    {
-      Quaternion,     ///< s = e_eps (main text)
-      UnwindingFree,  ///< s = e_phi e_eps (Remark "Unwinding")
-    };
-
-    enum class QuaternionSign
-    {
-      Nearest,    ///< zeta_O starts on the sign nearest zeta_d (e_phi >= 0)
-      Canonical,  ///< zeta_O starts with w >= 0
-    };
-
-    /// AdaptiveGains, with the scalars already broadcast (k_p, k_zeta: 3; K_v: task dim).
-    struct AdaptiveGains
-    {
-      Vector3d k_p = Vector3d::Ones(), k_zeta = Vector3d::Ones();
-      VectorXd K_v;
-      double gamma_i = 1.0, gamma_O = 1.0, beta_i = 1.0, beta_O = 1.0;
-      AdaptiveError error = AdaptiveError::Quaternion;
-      bool has_delta = false;  ///< delta = PaperDelta (user delta functions are not supported)
-      PaperDelta delta{0.0, 0.0, 0.0, 0.0, ObjectNorm::Pose};
-      bool has_projection = false;  ///< boxes theta_i^ in [lo_i, hi_i], theta_O^ in [lo_O, hi_O]
-      VectorXd lo_i, hi_i, lo_O, hi_O;
-      QuaternionSign quaternion_sign = QuaternionSign::Nearest;
-    };
-
-    struct AdaptiveControllerData;
-
-    /// Agent controller description (Python: AdaptiveController's immutable part).
+    /// Agent controller description (Python: AdaptiveController's immutable part): the
+    /// context and the parameters (gains, the estimates' start, the paper's disturbance
+    /// structure delta_paper = [omega_i, phase_i, omega_O, phase_O], the projection boxes).
     struct AdaptiveController
     {
       AgentContext ctx;
-      AdaptiveGains gains;
-      VectorXd theta_i0;                       ///< initial theta_i^ (arm nparams)
-      Eigen::Matrix<double, 10, 1> theta_O0;   ///< initial theta_O^
+      AdaptiveControllerParams params;
+      bool has_projection = false;  ///< all four projection bounds given
 
-      /// Refuses redundant arms, a context without a desired trajectory and gains of the
-      /// wrong sizes (std::invalid_argument, as the Python constructor's InputError).
-      AdaptiveController(AgentContext ctx, AdaptiveGains gains, VectorXd theta_i0,
-                         const Eigen::Matrix<double, 10, 1> & theta_O0);
+      /// Refuses redundant arms, a context without a desired trajectory and parameters of
+      /// the wrong sizes (std::invalid_argument, as the Python constructor's InputError).
+      AdaptiveController(AgentContext ctx, AdaptiveControllerParams params);
 
       AdaptiveControllerData createData() const;
     };
@@ -77,23 +43,14 @@ namespace coopmanip
 
       AgentObservation obs;
       TaskRegressorData regressor;  ///< Y_i (the fused Slotine-Li task regressor)
-      // state
-      VectorXd theta_i;
-      Eigen::Matrix<double, 10, 1> theta_O;
-      VectorXd d_i, d_O;          ///< size k with a delta, else 0
+      // state: the estimates, and the rates of the last step (integrated at the next one)
+      AdaptiveControllerState state, rate;
       QuaternionTrack zO, zd;
-      bool has_pending = false;   ///< derivatives of the last step, integrated at the next one
+      bool has_pending = false;
       double pending_t = 0.0;
-      VectorXd dtheta_i, dd_i, dd_O;
-      Eigen::Matrix<double, 10, 1> dtheta_O;
       // outputs
-      VectorXd tau;               ///< nv
-      Vector3d e_p;
-      Vector4d e_zeta;
-      VectorXd e_vf, u;           ///< k
-      VectorXd theta_hat;         ///< copy of theta_i at the step (nparams)
-      Eigen::Matrix<double, 10, 1> theta_O_hat;
-      VectorXd d_hat, d_O_hat;
+      VectorXd tau;  ///< nv
+      AdaptiveControllerOutputs out;
       ControllerStop stop;
       // scratch
       Vector6d e6, v_f, vd_f, tmp6, tmp6b;
@@ -101,6 +58,13 @@ namespace coopmanip
       Matrix6x10d Y_O6;
       MatrixXd Y_O, J_M, J_Oi, Jt;
     };
+
+    /// The projection boxes on the estimates (np.clip), when the law has them.
+    void projectState(const AdaptiveController & c, AdaptiveControllerData & d);
+
+    /// The integrator set the estimates (set_law_state / rate): no Euler step pending;
+    /// `project`: inside the boxes.
+    void stateSet(const AdaptiveController & c, AdaptiveControllerData & d, bool project);
 
     /// Reset the estimates to their initial values and restart the quaternion tracks
     /// (AdaptiveController.initialize). Never stops; returns true.

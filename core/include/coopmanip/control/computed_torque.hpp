@@ -4,28 +4,20 @@
 //   tau = J_i^T u
 #pragma once
 
-#include "coopmanip/control/common.hpp"
+#include "coopmanip/control/law_params.hpp"
 
 namespace coopmanip
 {
   namespace control
   {
-    /// PD gains on the object pose error, 6-vectors [lin; ang] (ComputedTorqueGains).
-    struct ComputedTorqueGains
-    {
-      Vector6d K_p = Vector6d::Constant(100.0), K_d = Vector6d::Constant(20.0);
-    };
-
-    struct ComputedTorqueData;
-
     /// Exact-model computed torque for square arms (Python: ComputedTorque); theta_O is
     /// ctx.theta_O.
     struct ComputedTorque
     {
       AgentContext ctx;
-      ComputedTorqueGains gains;
+      ComputedTorqueParams params;  ///< K_p, K_d: PD gains on the object pose error, [lin; ang]
 
-      ComputedTorque(AgentContext ctx, ComputedTorqueGains gains);
+      ComputedTorque(AgentContext ctx, ComputedTorqueParams params);
 
       ComputedTorqueData createData() const;
     };
@@ -36,10 +28,10 @@ namespace coopmanip
 
       AgentObservation obs;
       QuaternionTrack zO, zd;
+      ComputedTorqueState state, rate;  ///< none (a static law)
       // outputs
       VectorXd tau;  ///< nv
-      Vector6d e;
-      VectorXd u;    ///< k
+      ComputedTorqueOutputs out;
       ControllerStop stop;
       // scratch
       Vector6d a, f_O, tmp6;

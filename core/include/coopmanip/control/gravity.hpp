@@ -2,20 +2,19 @@
 //   tau = g_i(q) + J_i^T P (J_Mi g_O + internal term)
 #pragma once
 
-#include "coopmanip/control/common.hpp"
+#include "coopmanip/control/law_params.hpp"
 
 namespace coopmanip
 {
   namespace control
   {
-    struct GravityCompensationData;
-
     /// Python: GravityCompensation; theta_O is ctx.theta_O. Needs no desired trajectory.
     struct GravityCompensation
     {
       AgentContext ctx;
+      GravityCompensationParams params;  ///< none
 
-      explicit GravityCompensation(AgentContext ctx);
+      explicit GravityCompensation(AgentContext ctx, GravityCompensationParams params = {});
 
       GravityCompensationData createData() const;
     };
@@ -25,8 +24,9 @@ namespace coopmanip
       explicit GravityCompensationData(const GravityCompensation & c);
 
       AgentObservation obs;
+      GravityCompensationState state, rate;  ///< none (a static law)
       VectorXd tau;  ///< nv
-      VectorXd u;    ///< k
+      GravityCompensationOutputs out;
       ControllerStop stop;
       // scratch
       Vector6d g_O, tmp6;

@@ -8,51 +8,25 @@
 // Funnels rho_k(t) = A_k exp(-l_k t) + rho_inf_k with A_k set by initialize().
 #pragma once
 
-#include "coopmanip/control/common.hpp"
+#include "coopmanip/control/law_params.hpp"
 
 namespace coopmanip
 {
   namespace control
   {
-    enum class FunnelStart
-    {
-      Given,  ///< amplitude = value
-      Abs,    ///< amplitude = |e_k(0)| + value
-      Norm,   ///< amplitude = ||e(0)|| + value
-    };
-
-    /// rho(t) = (base + value) exp(-decay t) + rho_inf (Funnel).
-    struct Funnel
-    {
-      double value, decay, rho_inf;
-      FunnelStart start = FunnelStart::Given;
-
-      double amplitude(double e0_k, double e0_norm) const;
-    };
-
-    /// PPCGains, plus what Python computes offline: theta_bar = max |theta_d| over the
-    /// pitch horizon (PPCController._start), and the posture of the null-space term.
-    struct PPCGains
-    {
-      double g_s, g_v;
-      std::vector<Funnel> funnels_s, funnels_v;
-      double k_posture = 10.0, k_damping = 2.0;
-      double theta_bar = 0.0;  ///< used by spatial tasks only
-      VectorXd q_posture;      ///< redundant arms: ArmModel.home() (nq)
-    };
-
-    struct PPCControllerData;
-
-    /// Agent controller description (Python: PPCController's immutable part).
+    /// Agent controller description (Python: PPCController's immutable part): the context,
+    /// the parameters (gains, theta_bar and the null-space posture, computed offline) and
+    /// the funnels' decays and floors per task coordinate.
     struct PPCController
     {
       AgentContext ctx;
-      PPCGains gains;
-      VectorXd l_s, l_v, inf_s, inf_v;  ///< decays and floors per task coordinate
+      PPCControllerParams params;
+      VectorXd l_s, l_v, inf_s, inf_v;
 
-      /// Refuses funnel counts other than the task dimension and a context without a desired
-      /// trajectory (std::invalid_argument, as the Python constructor's InputError).
-      PPCController(AgentContext ctx, PPCGains gains);
+      /// Refuses funnel counts other than the task dimension, invalid funnels, a missing
+      /// posture for a redundant arm and a context without a desired trajectory
+      /// (std::invalid_argument, as the Python constructor's InputError).
+      PPCController(AgentContext ctx, PPCControllerParams params);
 
       PPCControllerData createData() const;
     };
@@ -66,9 +40,10 @@ namespace coopmanip
       // state
       bool initialized = false;
       VectorXd A_s, A_v;
+      PPCControllerState state, rate;  ///< none (a static law)
       // outputs
-      VectorXd tau;                             ///< nv
-      VectorXd e_s, rho_s, e_v, rho_v, v_r, u;  ///< k
+      VectorXd tau;  ///< nv
+      PPCControllerOutputs out;
       ControllerStop stop;
       // scratch
       Vector3d eta_O;

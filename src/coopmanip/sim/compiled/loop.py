@@ -2,15 +2,14 @@
 
 The Python code of :mod:`coopmanip.sim` is the reference; ``coopmanip_core``
 (built from ``core/`` by ``make core``) runs the same plant, laws and loop
-and is tested against it (``tests/core``). This module finds it and hands a
-run over to it.
+and is tested against it (``tests/core``). This module hands a run over to it.
 
 What the C++ loop gets from here, computed once in Python:
 
-* the plant (``coopmanip_core.plant_from_python``: the same Pinocchio model),
-  one compiled law per agent (``coopmanip_core.agents.compile_controller``:
-  the controller's own fields, with the desired trajectory tabulated on the
-  control grid) and the paper's disturbances (frequencies and phases);
+* the plant (:func:`~coopmanip.sim.compiled.convert.plant_from_python`: the same Pinocchio
+  model), one compiled law per agent (:func:`~coopmanip.sim.compiled.laws.compile_controller`:
+  the controller's public fields, with the desired trajectory tabulated on the control grid)
+  and the paper's disturbances (frequencies and phases);
 * the sensor noise, drawn here chunk by chunk from the ``Sensors`` generator
   (``SensorModel.seed``) in its order: per control instant, per working agent,
   ``q`` then ``dq``;
@@ -18,17 +17,13 @@ What the C++ loop gets from here, computed once in Python:
   (``G_M^+(R) = blkdiag(diag(R, R)) G_M^+(I) diag(R, R)^T``, exact for
   Moore-Penrose, equal shares, and Erhart-Hirche with isotropic ``J*``).
 
-Runs it cannot do are refused with an :class:`~coopmanip.errors.InputError`
-naming the fix (``implementation = "python"``): controllers other than the
-four coopmanip laws (plain functions, user classes), disturbances other
-than the paper's, the MuJoCo backend, anisotropic ``J*``. Unlike the
-Python loop, the Python controller objects are left in their initial state
-(the C++ laws carry the run's state).
+What it cannot run is refused by :func:`~coopmanip.sim.compiled.decision.decide` with a
+one-line :class:`~coopmanip.errors.InputError`. Unlike the Python loop, the Python
+controller objects are left in their initial state (the C++ laws carry the run's state).
 """
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time as _time
@@ -36,100 +31,38 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from ..io.results import AgentRecord, Event, SimulationResult
-from ..models.grasp import LoadDistribution, distribution_matrix
-from ..models.trajectory import sample_grid
-from .agents import ControlStats, torque_limits
-from .config import AgentFailure, SimulationConfig
-from .events import log_event
-from .recorder import agent_attrs, run_attrs
+from ...io.results import AgentRecord, Event, SimulationResult
+from ...models.grasp import LoadDistribution, distribution_matrix
+from ...models.trajectory import sample_grid
+from ..agents import ControlStats, torque_limits
+from ..config import AgentFailure, SimulationConfig
+from ..events import log_event
+from ..recorder import agent_attrs, run_attrs
+from .convert import forcing_from_python, plant_from_python
+from .decision import decide
+from .laws import compile_controller, continuous_table
 
-__all__ = ["available", "build_loop", "simulate_compiled", "MISSING_HINT"]
-
-#: What to do when the compiled core is missing.
-MISSING_HINT = "install the compiled core with `make core` (C++ compiler and PyPI needed)"
-
-#: The Python loop's event logger (sim/events.py): the compiled loop reports there too.
-
-_FIX = 'use implementation = "python"'
+__all__ = ["build_loop", "simulate_compiled"]
 
 _log = logging.getLogger(__name__)
 
 
-@functools.cache
-def available() -> tuple[bool, str]:
-    """``(True, version)`` when ``coopmanip_core`` imports, else ``(False, why)``."""
-    try:
-        import coopmanip_core
-    except ImportError as e:
-        return False, str(e).splitlines()[0] if str(e) else "coopmanip_core is not installed"
-    if not hasattr(coopmanip_core, "Loop"):
-        return False, "the installed coopmanip_core has no loop (an older build)"
-    return True, getattr(coopmanip_core, "__version__", "")
-
-
-# --- what the compiled loop can run ----------------------------------------------------
-
-
 def _compile_laws(controllers: Sequence, config: SimulationConfig) -> list:
-    """The compiled controllers (``coopmanip_core.agents.CompiledController``), or InputError."""
-    from coopmanip_core import agents as ca
-
-    from ..control.adaptive import AdaptiveController
-    from ..control.computed_torque import ComputedTorque
-    from ..control.gravity import GravityCompensation
-    from ..control.ppc import PPCController, refuse_uncompiled_options
-
-    known = (AdaptiveController, PPCController, ComputedTorque, GravityCompensation, ca.CompiledController)
-    period = config.control_every() * config.dt
+    """The compiled controllers (:class:`~coopmanip.sim.compiled.laws.CompiledController`)."""
     t_end = max(config.n_steps - 1, 0) * config.dt  # the last control instant is at most here
     out = []
-    for i, c in enumerate(controllers):
-        if not isinstance(c, known):
-            raise InputError(
-                f'implementation "compiled": agent {i}\'s controller ({type(c).__name__}) has no compiled form '
-                "(the compiled loop runs AdaptiveController, PPCController, ComputedTorque and "
-                f"GravityCompensation); {_FIX}"
-            )
-        refuse_uncompiled_options(c, i)  # the authors' experiment options are Python-only
-        try:
-            traj = getattr(getattr(c, "ctx", None), "trajectory", None)
-            if config.control == "continuous" and traj is not None and not isinstance(c, GravityCompensation):
-                out.append(ca.compile_controller(c, desired=ca.analytic_trajectory(traj)))
-            else:
-                out.append(ca.compile_controller(c, period, t_end))
-        except NotImplementedError as e:  # a user delta function, anisotropic J*
-            raise InputError(f'implementation "compiled": {e}; {_FIX}') from None
+    for c in controllers:
+        desired = continuous_table(c) if config.control == "continuous" else None
+        out.append(compile_controller(c, config.control_period, t_end, desired=desired))
     return out
-
-
-def _forcing(plant, disturbances: Sequence):
-    """The paper's disturbances as a ``coopmanip_core.Forcing``, or InputError."""
-    import coopmanip_core as cc
-
-    from .disturbances import PaperAgentDisturbance, PaperObjectDisturbance
-
-    for d in disturbances:
-        if not isinstance(d, (PaperAgentDisturbance, PaperObjectDisturbance)):
-            raise InputError(
-                f'implementation "compiled": disturbance {type(d).__name__} has no compiled form (only the '
-                f"paper's PaperAgentDisturbance and PaperObjectDisturbance have); {_FIX}"
-            )
-    return cc.forcing_from_python(plant, disturbances)
 
 
 def _distribution0(plant, distribution: LoadDistribution | None) -> np.ndarray:
     """``G_M^+`` at ``R = I`` (6N x 6) of the logged internal wrench (the Recorder's default:
-    Moore-Penrose), refusing Erhart-Hirche with anisotropic ``J*`` (not rotation-covariant)."""
+    Moore-Penrose); the decision refused Erhart-Hirche with anisotropic ``J*``."""
     offsets = [g.p_EO_O for g in plant.grasps]
     N = plant.n_agents
     dist = distribution or LoadDistribution.create([1.0] * N, [1.0] * N, offsets, "moore_penrose")
-    if dist.method == "erhart_hirche" and not all(np.allclose(J, J[0, 0] * np.eye(3)) for J in dist.J_star):
-        raise InputError(
-            'implementation "compiled": the logged internal wrench needs isotropic J* (J*_i = j_i I3) for '
-            f"the Erhart-Hirche distribution; give scalar J_star values or {_FIX}"
-        )
     return np.asarray(distribution_matrix(dist, np.eye(3), offsets), dtype=float)
 
 
@@ -147,7 +80,7 @@ class _SensorNoise:
         self.sq, self.sdq = float(s.noise_q_std), float(s.noise_dq_std)
         self.on = self.sq > 0 or self.sdq > 0
         self.rng = np.random.default_rng(s.seed)
-        self.every, self.dt, self.width, self.offsets = config.control_every(), config.dt, width, list(offsets)
+        self.every, self.dt, self.width, self.offsets = config.control_every, config.dt, width, list(offsets)
         self.sizes = [(a.nq, a.nv) for a in plant.arms]
         # The first control instant at which each agent no longer reads (AgentBank.failures_due:
         # failed at step k once a failure's time <= k dt + 1e-12), or None.
@@ -211,35 +144,28 @@ class _SensorNoise:
 def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbances=(), distribution=None):
     """``(loop, noise, limits)``: the ``coopmanip_core.Loop`` of a run, the provider of its
     sensor noise (``noise.provide(loop, k, n)`` before ``loop.run(n)`` from step ``k``) and the
-    per-agent torque limits; refuses what the compiled loop cannot run (:class:`InputError`)."""
-    ok, why = available()
-    if not ok:
-        raise InputError(f'implementation "compiled": {why}; {MISSING_HINT}, or use implementation = "python"')
-    if config.backend != "pinocchio":
-        raise InputError(
-            f'implementation "compiled" runs the Pinocchio plant only, not backend "{config.backend}"; '
-            f'use backend = "pinocchio" or {_FIX}'
-        )
+    per-agent torque limits; refuses what the compiled loop cannot run (:class:`InputError`,
+    :func:`~coopmanip.sim.compiled.decision.decide`)."""
     config.validate(plant)
     N = plant.n_agents
     if len(controllers) != N:
         raise ValueError(f"simulate: {len(controllers)} controllers for {N} agents")
+    decide("compiled", controllers, plant, disturbances, config.backend, config.control, config.integrator)
     import coopmanip_core as cc
-    from coopmanip_core import _laws
 
     compiled = _compile_laws(controllers, config)
-    forcing = _forcing(plant, disturbances)
+    forcing = forcing_from_python(plant, disturbances)
     D0 = _distribution0(plant, distribution)
     limits = torque_limits(plant, config)
     failures = sorted(config.failures, key=lambda f: f.time)  # AgentBank.pending
     s = config.sensor
     loop = cc.Loop(
-        cc.plant_from_python(plant, config.solver()),
+        plant_from_python(plant, config.solver()),
         [c.law for c in compiled],
         np.array(q0, dtype=float),
         np.array(v0, dtype=float),
         dt=config.dt,
-        control_every=config.control_every(),
+        control_every=config.control_every,
         n_steps=config.n_steps,
         torque_limits=limits,
         distribution0=D0,
@@ -259,10 +185,6 @@ def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbance
         rtol=config.rtol,
         atol=config.atol,
     )
-    for i, (c, layout) in enumerate(zip(compiled, loop.output_layouts)):
-        ref = [tuple(e) for e in _laws.output_layout(c.data)[1:]]  # after tau
-        if ref != layout:
-            raise RuntimeError(f"coopmanip_core: agent {i}: the loop logs internals {layout}, the law has {ref}")
     return loop, _SensorNoise(config, plant, failures, loop.noise_width, loop.noise_offset), limits
 
 
