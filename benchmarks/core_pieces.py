@@ -31,6 +31,7 @@ import numpy as np
 from coopmanip.models import arm as A
 from coopmanip.models.layouts import four_ur5_box, two_planar_widowx
 from coopmanip.sim import plant as P
+from coopmanip.sim.compiled import convert  # noqa: E402
 from coopmanip.sim.disturbances import PaperAgentDisturbance, PaperObjectDisturbance
 from coopmanip.sim.integrate import step
 
@@ -85,7 +86,7 @@ def arm_states(arm, n, rng):
 
 
 def bench_arm(arm, repeat, rng):
-    carm = cc.arm_from_python(arm)
+    carm = convert.arm_from_python(arm)
     pd, cd = arm.create_data(), carm.create_data()
     states = arm_states(arm, 16, rng)
     it = {"k": 0}
@@ -142,7 +143,7 @@ def bench_plant(which, repeat, rng):
     n = len(L.arms)
     truth = [P.ArmTruth(link_mass_scale=1.1, viscous_friction=0.3, coulomb_friction=0.1, coulomb_smoothing=0.02)] * n
     plant = P.build_plant(L.arms, L.grasps, L.obj, truth)
-    cp = cc.plant_from_python(plant)
+    cp = convert.plant_from_python(plant)
     pd, cd = plant.create_data(), cp.create_data()
     task = plant.arms[0].task
     k = task.dim
@@ -165,7 +166,7 @@ def bench_plant(which, repeat, rng):
                 w = ow if w is None else w + ow
         return tt, w
 
-    F = cc.forcing_from_python(plant, dists, tau)
+    F = convert.forcing_from_python(plant, dists, tau)
     header(
         f"plant {which}: {n} arms + object, nq = {plant.model.nq}, nv = {plant.model.nv}, "
         f"{6 * n} constraint rows, friction + paper disturbances, projection on"

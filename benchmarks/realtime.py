@@ -52,6 +52,7 @@ from coopmanip.conventions import rpy_from_matrix  # noqa: E402
 from coopmanip.models.grasp import LoadDistribution  # noqa: E402
 from coopmanip.models.layouts import ring_of_arms  # noqa: E402
 from coopmanip.models.trajectory import ConstantPose  # noqa: E402
+from coopmanip.sim.compiled import convert  # noqa: E402
 from coopmanip.sim.config import SimulationConfig  # noqa: E402
 from coopmanip.sim.plant import build_plant, consistent_state  # noqa: E402
 from coopmanip.sim.runner import simulate  # noqa: E402
@@ -73,9 +74,9 @@ def timed_run(name: str, implementation: str, duration: float | None = None, **c
 def bare_plant(rs, cfg, n_steps: int, disturbances: bool = False) -> float:
     """Wall time (s) of ``n_steps`` compiled plant steps at zero torque on the run's scene
     (with the scene's disturbances, evaluated at every stage as in the run, when asked)."""
-    plant = cc.plant_from_python(rs.plant, cfg.solver())
+    plant = convert.plant_from_python(rs.plant, cfg.solver())
     data = plant.create_data()
-    forcing = cc.forcing_from_python(
+    forcing = convert.forcing_from_python(
         rs.plant, list(rs.disturbances) if disturbances else [], np.zeros(rs.plant.model.nv)
     )
     t0 = time.perf_counter()
@@ -200,9 +201,9 @@ def main() -> None:
         q, v = consistent_state(plant, L.X_WO)
         cells = []
         for solver in ("blockwise", "constraint_dynamics"):
-            cp = cc.plant_from_python(plant, solver)
+            cp = convert.plant_from_python(plant, solver)
             d = cp.create_data()
-            f = cc.forcing_from_python(plant, [], np.zeros(plant.model.nv))
+            f = convert.forcing_from_python(plant, [], np.zeros(plant.model.nv))
             tau = np.zeros(plant.model.nv)
             k = 2000 // n
             t0 = time.perf_counter()

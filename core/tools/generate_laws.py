@@ -49,11 +49,31 @@ def fields(schema: LawSchema) -> list[dict]:
     out = []
     for f in schema.compiled_fields():
         s = f.spec
-        out.append(dict(name=f.name, kind=s.kind, size=s.size, choices=s.choices, optional=s.optional,
-                        cxx_type=s.cxx_type, doc=s.doc, unit=s.unit))
+        out.append(
+            dict(
+                name=f.name,
+                kind=s.kind,
+                size=s.size,
+                choices=s.choices,
+                optional=s.optional,
+                cxx_type=s.cxx_type,
+                doc=s.doc,
+                unit=s.unit,
+            )
+        )
     for o in schema.offline:
-        out.append(dict(name=o.name, kind=o.kind, size=o.size, choices=o.choices, optional=o.optional,
-                        cxx_type=o.cxx_type, doc=o.doc, unit=o.unit))
+        out.append(
+            dict(
+                name=o.name,
+                kind=o.kind,
+                size=o.size,
+                choices=o.choices,
+                optional=o.optional,
+                cxx_type=o.cxx_type,
+                doc=o.doc,
+                unit=o.unit,
+            )
+        )
     return out
 
 
@@ -163,14 +183,31 @@ def traits(schema: LawSchema, fs: list[dict]) -> list[str]:
     out += [f"        {visit_field(schema, f)}" for f in fs]
     if not fs:
         out += ["        (void)p;", "        (void)v;"]
-    out += ["      }", "", "      /// v(name, const double * data, size) for every output, in order.",
-            "      template<typename V>", "      static void visitOutputs(const Outputs & o, V && v)", "      {"]
+    out += [
+        "      }",
+        "",
+        "      /// v(name, const double * data, size) for every output, in order.",
+        "      template<typename V>",
+        "      static void visitOutputs(const Outputs & o, V && v)",
+        "      {",
+    ]
     out += [f"  {x}" for x in visit_blocks(schema.outputs, "o")] or ["        (void)o;", "        (void)v;"]
-    out += ["      }", "", "      /// v(name, double * data, size) for every block of a state (or its rate).",
-            "      template<typename V>", "      static void visitState(State & s, V && v)", "      {"]
+    out += [
+        "      }",
+        "",
+        "      /// v(name, double * data, size) for every block of a state (or its rate).",
+        "      template<typename V>",
+        "      static void visitState(State & s, V && v)",
+        "      {",
+    ]
     out += [f"  {x}" for x in visit_blocks(schema.state, "s")] or ["        (void)s;", "        (void)v;"]
-    out += ["      }", "", "      /// max |e| / rho of the law's funnels (pose, velocity); NaN without them.",
-            "      static void funnelRatios(const Outputs & o, double & pose, double & velocity)", "      {"]
+    out += [
+        "      }",
+        "",
+        "      /// max |e| / rho of the law's funnels (pose, velocity); NaN without them.",
+        "      static void funnelRatios(const Outputs & o, double & pose, double & velocity)",
+        "      {",
+    ]
     res = ["pose", "velocity"]
     for (e, r), var in zip(FUNNEL_OUTPUTS, res):
         if (e, r) in pairs:

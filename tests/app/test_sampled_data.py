@@ -79,7 +79,7 @@ def test_gain_is_the_finite_difference_of_the_agents_commands(ppc):
         fd[:, j] = (wrench(v_r + dv) - wrench(v_r - dv)) / (2 * h)
     K = ppc_velocity_gain(ctrls, t, R)
     # Erhart-Hirche shares add up to the identity (G^T G_M^+ = I): K is diagonal.
-    assert np.allclose(K, np.diag(4.0 * ctrl0.g.g_v / rho_v**2), rtol=1e-12, atol=1e-9)
+    assert np.allclose(K, np.diag(4.0 * ctrl0.gains.g_v / rho_v**2), rtol=1e-12, atol=1e-9)
     # 1e-6 relative: central differences of a smooth law (O(h^2) and round-off ~1e-16 |f| / h).
     assert np.allclose(-fd, K, rtol=0.0, atol=1e-6 * np.abs(K).max())
 

@@ -561,7 +561,7 @@ def estimate_dynamic_bounds(L, r, traj, ctrl, stride, margin):
             eta,
             r.object_twist[k],
             task.vec(np.concatenate((ds.v[:3], ds.eta_dot))),
-            ctrl.g.g_s,
+            ctrl.gains.g_s,
         )
         vrd_bar = max(vrd_bar, np.linalg.norm(vrd))
     xd_bar = max(
@@ -604,8 +604,8 @@ def bounds_for_run(L, dist, r, ctrl, dyn, theta_bar):
     epsv0 = np.linalg.norm(transformed_error(c["e_v"][0], c["rho_v"][0])[1])
     return ppc_bounds(
         L.arms[0].task,
-        ctrl.g.g_s,
-        ctrl.g.g_v,
+        ctrl.gains.g_s,
+        ctrl.gains.g_v,
         c["rho_s"][0],
         ctrl.inf_s,
         ctrl.l_s,

@@ -1,7 +1,7 @@
-"""The options of the authors' experiment PPC (control/ppc.py module docstring; reading notes,
-"The authors' experiment PPC, as coded"): xi clipping instead of stopping, the Coulomb friction
-feed-forward and the torque-norm stop, on the planar two-WidowX chain; their refusal by the
-compiled core; the built-in ``authors-exp-ppc`` and its schema.
+"""The authors' experiment PPC (control/ppc_authors.py; reading notes, "The authors' experiment
+PPC, as coded"): the paper's law wrapped with xi clipping instead of stopping, the Coulomb
+friction feed-forward and the torque-norm stop, on the planar two-WidowX chain; the
+implementation decision (a Python-only law); the built-in ``authors-exp-ppc`` and its schema.
 
 Every controller here is called directly at chosen states (no simulation), so each test
 takes well under a second.
@@ -15,21 +15,11 @@ import numpy as np
 import pytest
 
 from coopmanip.app.build import build_run
-from coopmanip.app.scenario import ScenarioError, builtin_scenarios, load_scenario, parse_scenario
+from coopmanip.app.scenario import builtin_scenarios, load_scenario, parse_scenario
 from coopmanip.control.base import AgentContext
 from coopmanip.control.common import estimate_object
-from coopmanip.control.ppc import (
-    Funnel,
-    FunnelViolation,
-    PPCController,
-    PPCGains,
-    TorqueNormStop,
-    friction_direction,
-    pose_error,
-    python_only_options,
-    refuse_uncompiled_options,
-    transformed_error,
-)
+from coopmanip.control.ppc import Funnel, FunnelViolation, PPCController, PPCGains, pose_error, transformed_error
+from coopmanip.control.ppc_authors import AuthorsPPCController, AuthorsPPCGains, TorqueNormStop, friction_direction
 from coopmanip.conventions import rpy_from_matrix
 from coopmanip.errors import InputError
 from coopmanip.models.grasp import LoadDistribution
@@ -56,9 +46,9 @@ def chain():
     return ctx, q0[plant.q_slices[0]]
 
 
-def gains(**kw) -> PPCGains:
+def gains(**kw) -> AuthorsPPCGains:
     # Narrow funnels (mm, mrad) so that a small joint perturbation leaves them.
-    g = PPCGains(
+    g = AuthorsPPCGains(
         0.07,
         14.0,
         [Funnel(0.004, 0.5, 0.001), Funnel(0.004, 0.5, 0.001), Funnel(0.04, 0.5, 0.01)],
@@ -67,8 +57,8 @@ def gains(**kw) -> PPCGains:
     return dataclasses.replace(g, **kw)
 
 
-def started(ctx, q0, **kw) -> PPCController:
-    c = PPCController(ctx, gains(**kw))
+def started(ctx, q0, **kw) -> AuthorsPPCController:
+    c = AuthorsPPCController(ctx, gains(**kw))
     c.initialize(0.0, q0, np.zeros(3))
     return c
 
@@ -106,9 +96,9 @@ def test_clip_never_raises_and_bounds_the_command(chain, rng):
         n_s = np.count_nonzero(np.abs(e_s) / rho_s > XI_S)
         n_v = np.count_nonzero(np.abs(xi_v) > XI_V)
         assert np.array_equal(out.internals["xi_clipped"], [n_s, n_v])
-        est = estimate_object(ctx.arm, clip.data, ctx.grasp, q, dq)
+        est = estimate_object(ctx.arm, clip.ppc.data, ctx.grasp, q, dq)
         J = ctx.arm.task.rows_of(est.J)
-        J_M = ctx.arm.task.mat(clip.observe.dist.block(1.0, est.X_WO.rotation))
+        J_M = ctx.arm.task.mat(clip.ppc.observe.dist.block(1.0, est.X_WO.rotation))
         bound = 14.0 * np.linalg.norm(J.T @ J_M, 2) * r_max[0] * eps_max[0] / np.min(out.internals["rho_v"])
         assert np.all(np.isfinite(out.tau))
         assert np.linalg.norm(out.tau) <= bound * np.sqrt(3) * (1 + 1e-12)
@@ -133,7 +123,7 @@ def test_a_clipping_run_reports_its_clipped_calls():
     traj = ConstantPose(L.X_WO.translation.copy(), rpy_from_matrix(L.X_WO.rotation))
     g = gains(on_funnel_exit="clip")
     ctrls = [
-        PPCController(AgentContext(i, a, gr, offs, dist, L.obj, trajectory=traj), g)
+        AuthorsPPCController(AgentContext(i, a, gr, offs, dist, L.obj, trajectory=traj), g)
         for i, (a, gr) in enumerate(zip(L.arms, L.grasps))
     ]
     r = simulate(plant, ctrls, q0, v0, SimulationConfig(0.1, dt=1e-3), trajectory=traj, distribution=dist)
@@ -160,7 +150,7 @@ def test_friction_feedforward_sign_and_magnitude(chain, rng):
         e_s = a.internals["e_s"]
 
         def x_O(qq):
-            est = estimate_object(ctx.arm, plain.data, ctx.grasp, qq, dq)
+            est = estimate_object(ctx.arm, plain.ppc.data, ctx.grasp, qq, dq)
             return pose_error(P, est.X_WO.translation, est.X_WO.rotation, np.zeros(3), np.zeros(3))[0]
 
         h = 1e-3  # the step h qdot_des is ~1e-6 rad: round-off and curvature both below 1e-6 relative
@@ -198,13 +188,20 @@ def test_torque_norm_stop_raises_at_the_first_call_above(chain):
     assert "torque_norm_stop" in str(e.value) and "\n" not in str(e.value)
 
 
-def test_the_default_is_the_printed_law(chain):
+def test_the_default_is_the_printed_law(chain, rng):
+    """With its options off the wrapper is the paper's law: the same commands, bit for bit, and
+    the paper law's internals only."""
     ctx, q0 = chain
     g = gains()
     assert (g.on_funnel_exit, g.friction_feedforward, g.torque_norm_stop) == ("stop", None, None)
-    assert python_only_options(g) == []
-    out = started(ctx, q0)(0.0, q0, np.zeros(3))
-    assert "xi_clipped" not in out.internals and "qdot_des" not in out.internals
+    paper = PPCController(ctx, PPCGains(g.g_s, g.g_v, g.funnels_s, g.funnels_v))
+    paper.initialize(0.0, q0, np.zeros(3))
+    wrapped = started(ctx, q0)
+    for _ in range(10):
+        q, dq = q0 + rng.uniform(-2e-5, 2e-5, 3), rng.uniform(-1e-3, 1e-3, 3)
+        a, b = paper(0.1, q, dq), wrapped(0.1, q, dq)
+        assert np.array_equal(a.tau, b.tau) and list(a.internals) == list(b.internals)
+        assert all(np.array_equal(a.internals[k], b.internals[k]) for k in a.internals)
 
 
 @pytest.mark.parametrize(
@@ -223,43 +220,31 @@ def test_bad_options_are_refused_in_one_line(kw, field):
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize(
-    "kw, field",
-    [
-        ({"on_funnel_exit": "clip"}, "on_funnel_exit"),
-        ({"friction_feedforward": 0.3}, "friction_feedforward"),
-        ({"friction_feedforward": np.array([0.4, 0.7, 0.2])}, "friction_feedforward"),
-        ({"torque_norm_stop": 10.0}, "torque_norm_stop"),
-    ],
-)
-def test_the_compiled_core_refuses_the_options(chain, kw, field):
-    """One line naming the field and the fix, from the compiled conversion."""
+def test_the_authors_law_has_no_compiled_twin(chain):
+    """The decision names the law, whatever its options; the paper's law has a twin."""
+    from coopmanip.sim.compiled.laws import no_compiled_form
+
     ctx, _ = chain
-    c = PPCController(ctx, gains(**kw))
-    with pytest.raises(InputError) as e:
-        refuse_uncompiled_options(c, 0)
-    msg = str(e.value)
-    assert f"controller.{field}" in msg and 'implementation = "python"' in msg and "\n" not in msg
-    refuse_uncompiled_options(PPCController(ctx, gains()), 0)  # the printed law passes
+    assert no_compiled_form(AuthorsPPCController(ctx, gains())) == "the ppc_authors law"
+    assert no_compiled_form(PPCController(ctx, PPCGains(0.07, 14.0, gains().funnels_s, gains().funnels_v))) == ""
 
 
 @pytest.mark.skipif(not compiled.available()[0], reason="the compiled core is not installed")
-def test_a_compiled_run_with_the_options_is_refused(chain):
+def test_a_compiled_run_of_the_authors_law_is_refused(chain):
     L = two_planar_widowx()
     ctx, _ = chain
-    offs = [g.p_EO_O for g in L.grasps]
     plant = build_plant(L.arms, L.grasps, L.obj)
     q0, v0 = consistent_state(plant, L.X_WO)
     ctrls = [
-        PPCController(dataclasses.replace(ctx, index=i, arm=a, grasp=g), gains(torque_norm_stop=10.0))
+        AuthorsPPCController(dataclasses.replace(ctx, index=i, arm=a, grasp=g), gains(torque_norm_stop=10.0))
         for i, (a, g) in enumerate(zip(L.arms, L.grasps))
     ]
     from coopmanip.sim.config import SimulationConfig
 
     cfg = SimulationConfig(0.01, dt=1e-3, implementation="compiled")
-    with pytest.raises(InputError, match="torque_norm_stop"):
+    with pytest.raises(InputError, match="no compiled twin for the ppc_authors law") as e:
         simulate(plant, ctrls, q0, v0, cfg, distribution=ctx.distribution)
-    assert offs
+    assert "\n" not in str(e.value)
 
 
 # --- the built-in scenario -------------------------------------------------------------------
@@ -272,8 +257,10 @@ def test_authors_scenario_is_built_in_with_the_authors_numbers():
     c0, c1 = rs.controllers
     for i, c in enumerate(rs.controllers):
         c.initialize(0.0, rs.q0[rs.plant.q_slices[i]], np.zeros(3))
-    assert (c0.g.g_s, c0.g.g_v, c0.g.on_funnel_exit, c0.g.torque_norm_stop) == (0.07, 14.0, "clip", 10.0)
-    assert (c0.g.xi_s_max, c0.g.xi_v_max) == (XI_S, XI_V)
+    g0 = c0.gains
+    assert isinstance(c0, AuthorsPPCController)
+    assert (g0.g_s, g0.g_v, g0.on_funnel_exit, g0.torque_norm_stop) == (0.07, 14.0, "clip", 10.0)
+    assert (g0.xi_s_max, g0.xi_v_max) == (XI_S, XI_V)
     assert np.array_equal(c0.tau_comp, TAU_COMP) and np.array_equal(c1.tau_comp, [0.3, 0.6, 0.15])
     rho_s, rho_v = c0.rho(0.0)
     assert np.allclose(rho_s, [0.1, 0.1, 1.0]) and np.allclose(rho_v, [30.0, 30.0, 50.0])
@@ -297,29 +284,30 @@ def test_authors_scenario_refuses_the_compiled_core():
     with pytest.raises(InputError) as e:
         build_run(parse_scenario(text), text)
     msg = str(e.value)
-    assert "static_friction" in msg and 'implementation "python"' in msg and "\n" not in msg
+    assert "static_friction" in msg and 'implementation = "python"' in msg and "\n" not in msg
 
 
-def test_left_open_the_implementation_is_the_python_one_with_a_warning():
+def test_left_open_the_implementation_is_the_python_one_with_the_reason():
     """A scenario that leaves the implementation open runs the reference when it uses what the
-    compiled core lacks, and says why."""
+    compiled core lacks, and says why (the decision's reason, recorded in the results)."""
     text = load_scenario("authors-exp-ppc")[1].replace('implementation = "python"\n', "")
     rs = build_run(parse_scenario(text), text)
     assert rs.config.implementation == "python"
     if compiled.available()[0]:
-        assert any("static joint friction" in w for w in rs.warnings)
+        assert "static joint friction" in rs.decision.reason and "the ppc_authors law" in rs.decision.reason
+        assert rs.config.implementation_reason == rs.decision.reason
     no_friction = text.replace("static_friction = [0.5, 0.875, 0.25], ", "").replace(
         "static_friction = [0.375, 0.75, 0.1875], ", ""
     )
     rs = build_run(parse_scenario(no_friction), no_friction)
     assert rs.plant.static_friction is None and rs.config.implementation == "python"
     if compiled.available()[0]:
-        assert any("controller.friction_feedforward, controller.on_funnel_exit" in w for w in rs.warnings)
+        assert rs.decision.reason == "no compiled twin for the ppc_authors law"
 
 
 def test_one_feedforward_list_per_agent_must_match_the_agents():
     text = load_scenario("authors-exp-ppc")[1].replace(
         "friction_feedforward = [[0.4, 0.7, 0.2], [0.3, 0.6, 0.15]]", "friction_feedforward = [[0.4, 0.7, 0.2]]"
     )
-    with pytest.raises(ScenarioError, match="friction_feedforward: 1 lists for 2 agents"):
+    with pytest.raises(InputError, match="friction_feedforward: 1 lists for 2 agents"):
         build_run(parse_scenario(text), text)

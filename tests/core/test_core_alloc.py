@@ -47,6 +47,7 @@ CHILD = textwrap.dedent(
     """
     import ctypes, numpy as np
     import coopmanip_core as cc
+    from coopmanip.sim.compiled import convert
     from coopmanip.models.layouts import four_ur5_box, two_planar_widowx
     from coopmanip.models.arm import load_arm
     from coopmanip.sim import plant as P
@@ -61,10 +62,10 @@ CHILD = textwrap.dedent(
     for L in (four_ur5_box(), two_planar_widowx()):
         truth = [P.ArmTruth(viscous_friction=0.3, coulomb_friction=0.1, coulomb_smoothing=0.02)] * len(L.arms)
         plant = P.build_plant(L.arms, L.grasps, L.obj, truth)
-        cp = cc.plant_from_python(plant); cd = cp.create_data()
+        cp = convert.plant_from_python(plant); cd = cp.create_data()
         q, v = P.consistent_state(plant, L.X_WO)
         k = plant.arms[0].task.dim
-        F = cc.forcing_from_python(plant, [PaperAgentDisturbance(0, [1.0] * k, 1.0, 0.0),
+        F = convert.forcing_from_python(plant, [PaperAgentDisturbance(0, [1.0] * k, 1.0, 0.0),
                                            PaperObjectDisturbance([1.0] * k, 1.0, 0.0)],
                                    0.1 * np.ones(plant.model.nv))
         tau = 0.1 * np.ones(plant.model.nv)
@@ -77,7 +78,7 @@ CHILD = textwrap.dedent(
             n1 = counted(lambda: cc._core._step_n(cp, cd, 0.0, q, v, 1e-3, F, 1, scheme, True))
             n101 = counted(lambda: cc._core._step_n(cp, cd, 0.0, q, v, 1e-3, F, 101, scheme, True))
             out.append((n101 - n1) / 100 - evals * bare)
-        arm = cc.arm_from_python(L.arms[0]); ad = arm.create_data()
+        arm = convert.arm_from_python(L.arms[0]); ad = arm.create_data()
         qa, va = q[: arm.nq], v[: arm.nv] + 0.1
         vr = np.ones(arm.rows.__len__())
         cc._core._arm_terms_n(arm, ad, qa, va, vr, vr, 3)

@@ -22,6 +22,9 @@ import pinocchio as pin
 import pytest
 
 cc = pytest.importorskip("coopmanip_core")
+from coopmanip.sim.compiled import available, convert  # noqa: E402
+
+available()  # the C++ code raises coopmanip's own exceptions from here on
 
 from coopmanip.models import arm as A  # noqa: E402
 
@@ -48,7 +51,7 @@ def random_state(arm, rng):
 def arm_pair(request):
     # A base away from the origin exercises the placement folded into the model.
     arm = A.load_arm(request.param, pin.SE3(pin.utils.rotate("z", 0.7), np.array([0.1, -0.2, 0.05])))
-    return arm, cc.arm_from_python(arm)
+    return arm, convert.arm_from_python(arm)
 
 
 def test_model_travels_exactly(arm_pair):
@@ -123,7 +126,7 @@ def test_task_space_terms(arm_pair):
 def test_regressor_identity_in_cpp(ur5):
     """Y_i theta = M_i a_r + C_i v_r + g_i on the C++ side alone (1e-10 relative:
     an identity between two differently rounded computations of size ~|M| |a_r|)."""
-    carm = cc.arm_from_python(ur5)
+    carm = convert.arm_from_python(ur5)
     cd = carm.create_data()
     rng = np.random.default_rng(3)
     theta = cc.inertial_parameters(carm)
@@ -139,7 +142,7 @@ def test_regressor_identity_in_cpp(ur5):
 
 
 def test_bad_sizes_are_refused(ur5):
-    carm = cc.arm_from_python(ur5)
+    carm = convert.arm_from_python(ur5)
     cd = carm.create_data()
     with pytest.raises(ValueError, match="size"):
         cc.mass_matrix(carm, cd, np.zeros(5))

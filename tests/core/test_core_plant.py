@@ -22,6 +22,9 @@ import numpy as np
 import pytest
 
 cc = pytest.importorskip("coopmanip_core")
+from coopmanip.sim.compiled import available, convert  # noqa: E402
+
+available()  # the C++ code raises coopmanip's own exceptions from here on
 
 from coopmanip.models.layouts import four_ur5_box, two_planar_widowx  # noqa: E402
 from coopmanip.sim import plant as P  # noqa: E402
@@ -50,7 +53,7 @@ def truths(which, n, smoothing=None):
 def make(which, smoothing=None):
     L = layout(which)
     plant = P.build_plant(L.arms, L.grasps, L.obj, truths(which, len(L.arms), smoothing))
-    return plant, cc.plant_from_python(plant), L.X_WO
+    return plant, convert.plant_from_python(plant), L.X_WO
 
 
 def disturbances(plant):
@@ -119,7 +122,7 @@ def test_one_evaluation(which):
         assert rel_err(cc.friction_torque(cp, v), P.friction_torque(plant, v)) < 1e-13
         t = float(rng.uniform(0, 3))
         tau_py, w_py = python_forcing(plant, tau, dists)(t, q, v)
-        tau_c, w_c = cc.eval_forcing(cp, cd, cc.forcing_from_python(plant, dists, tau), t, q, v)
+        tau_c, w_c = cc.eval_forcing(cp, cd, convert.forcing_from_python(plant, dists, tau), t, q, v)
         assert rel_err(tau_c, tau_py) < 1e-13 and rel_err(w_c, w_py) < 1e-13
         a_py = P.forward_dynamics(plant, pd, q, v, tau_py, w_py)
         a_c = cc.forward_dynamics(cp, cd, q, v, tau_py, w_py)
@@ -141,7 +144,7 @@ def run_both(plant, cp, X_WO, scheme, project, seed=11, release=True, n_steps=N_
     q0, v0, tau = initial_state(plant, X_WO, rng)
     dists = disturbances(plant)
     forcing = python_forcing(plant, tau, dists)
-    F = cc.forcing_from_python(plant, dists, tau)
+    F = convert.forcing_from_python(plant, dists, tau)
     pd, cd = plant.create_data(solver), cp.create_data()
     qp, vp, qc, vc = q0, v0, q0, v0
     rows = list(plant.arms[0].task.rows)
@@ -176,7 +179,7 @@ def test_200_steps(which, scheme, project, solvers):
     chains use constraintDynamics whatever is asked)."""
     py_solver, c_solver = solvers
     plant, _, X_WO = make(which)
-    cp = cc.plant_from_python(plant, c_solver)
+    cp = convert.plant_from_python(plant, c_solver)
     assert cp.blockwise == (which == "ur5" and c_solver == "blockwise")
     (qp, vp), (qc, vc), (worst_w, worst_out), (pd, cd) = run_both(plant, cp, X_WO, scheme, project, solver=py_solver)
     assert cd.active == pd.active == [False] + [True] * (plant.n_agents - 1)
@@ -206,7 +209,7 @@ def test_stiff_coulomb_friction_is_as_reproducible_as_the_reference():
     rng = np.random.default_rng(1)
     q0, v0, tau = initial_state(plant, X_WO, rng)
     forcing = python_forcing(plant, tau, [])
-    F = cc.forcing_from_python(plant, [], tau)
+    F = convert.forcing_from_python(plant, [], tau)
     v0_ulp = v0.copy()
     v0_ulp[0] = np.nextafter(v0_ulp[0], np.inf)
     pd, pd2, cd = plant.create_data(), plant.create_data(), cp.create_data()
@@ -227,7 +230,7 @@ def test_errors_map_to_python_exceptions():
     plant, cp, X_WO = make("ur5")
     cd = cp.create_data()
     q, v, tau = initial_state(plant, X_WO, np.random.default_rng(0))
-    F = cc.forcing_from_python(plant, [], tau)
+    F = convert.forcing_from_python(plant, [], tau)
     with pytest.raises(ValueError, match="unknown"):
         cc.step(cp, cd, 0.0, q, v, H, F, "euler")
     with pytest.raises(FloatingPointError, match="non-finite"):
@@ -237,4 +240,4 @@ def test_errors_map_to_python_exceptions():
     with pytest.raises(TypeError):
         from coopmanip.sim.disturbances import FunctionDisturbance
 
-        cc.forcing_from_python(plant, [FunctionDisturbance(joint=lambda t, q, v: 0 * q)], tau)
+        convert.forcing_from_python(plant, [FunctionDisturbance(joint=lambda t, q, v: 0 * q)], tau)

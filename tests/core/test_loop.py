@@ -309,8 +309,9 @@ def test_non_finite_torque_command():
 
 
 def test_semi_implicit_euler_and_the_other_laws():
-    from coopmanip.app.controllers import ComputedTorqueSpec, GravityCompensationSpec
+    from coopmanip.app.controllers import CONTROLLERS
 
+    ComputedTorqueSpec, GravityCompensationSpec = CONTROLLERS["computed_torque"], CONTROLLERS["gravity_compensation"]
     want, got = both(PLANAR, 0.3, controller=ComputedTorqueSpec(kind="computed_torque"), scheme="semi_implicit_euler")
     same_result(got, want)
     assert list(got.agents[0].controller) == ["e", "u"]
@@ -374,12 +375,12 @@ def _refused(match, controllers=None, disturbances=None, distribution=None, **co
 
 def test_refuses_plain_function_controllers():
     zero = [lambda t, q, dq: np.zeros(len(q))] * 2
-    _refused("controller .*function.* has no compiled form", controllers=zero, implementation="compiled")
+    _refused("no compiled twin for the controller function", controllers=zero, implementation="compiled")
 
 
 def test_refuses_user_disturbances():
     d = [FunctionDisturbance(obj=lambda t, q, v: np.zeros(6))]
-    _refused("FunctionDisturbance has no compiled form", disturbances=d, implementation="compiled")
+    _refused("no compiled twin for the disturbance FunctionDisturbance", disturbances=d, implementation="compiled")
 
 
 def test_refuses_the_mujoco_backend():
@@ -390,7 +391,7 @@ def test_refuses_anisotropic_J_star():
     rs = _setup()
     offs = [g.p_EO_O for g in rs.grasps]
     aniso = LoadDistribution.create([1.0, 1.0], [np.diag([1.0, 2.0, 3.0])] * 2, offs, "erhart_hirche")
-    _refused("isotropic J\\*", distribution=aniso, implementation="compiled")
+    _refused("anisotropic J\\*", distribution=aniso, implementation="compiled")
 
 
 # --- no heap allocation per step --------------------------------------------------------------------
@@ -399,6 +400,7 @@ ALLOC_CHILD = r"""
 import ctypes, dataclasses, numpy as np
 import pinocchio
 import coopmanip_core as cc
+from coopmanip.sim.compiled import convert  # noqa: E402
 from coopmanip.app.build import build_run
 from coopmanip.app.scenario import load_scenario
 from coopmanip.sim.compiled import build_loop
@@ -425,7 +427,7 @@ for name, changes in cases:
     n1 = counted(lambda: loop.run(1))
     n101 = counted(lambda: loop.run(101))
     assert not loop.ended and not loop.events, loop.events
-    plant = cc.plant_from_python(rs.plant); pd = plant.create_data()
+    plant = convert.plant_from_python(rs.plant); pd = plant.create_data()
     tau = np.zeros(rs.plant.model.nv)
     cc._core._constraint_dynamics_n(plant, pd, rs.q0, rs.v0, tau, 3)  # warm up
     b1 = counted(lambda: cc._core._constraint_dynamics_n(plant, pd, rs.q0, rs.v0, tau, 1))
@@ -481,11 +483,11 @@ def test_continuous_control_parity(name):
 
 
 def test_continuous_analytic_trajectory_equals_sample():
-    from coopmanip_core import agents as ca
+    from coopmanip.sim.compiled.convert import analytic_trajectory
 
     scn, text = load_scenario("paper-sim-ppc")
     traj = build_run(scn, text).trajectory
-    tab = ca.analytic_trajectory(traj)
+    tab = analytic_trajectory(traj)
     for t in np.random.default_rng(0).uniform(0, 40, 20):
         want, got = traj.sample(t), tab.sample(t)
         for k in ("p", "R", "quat", "eta", "v", "a"):

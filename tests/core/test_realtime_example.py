@@ -35,11 +35,12 @@ core = pytest.importorskip("coopmanip_core")
 if not hasattr(core, "example_program"):
     pytest.skip("this coopmanip_core build has no example programs (rebuild: make core)", allow_module_level=True)
 
-from coopmanip_core.agents import compile_controller  # noqa: E402
 from coopmanip_core.bundle import read_agent_arrays  # noqa: E402
 
 from coopmanip.app.build import build_run  # noqa: E402
 from coopmanip.app.scenario import load_scenario  # noqa: E402
+from coopmanip.sim.compiled.bundle import export_agent_bundle  # noqa: E402
+from coopmanip.sim.compiled.laws import compile_controller  # noqa: E402
 from coopmanip.sim.runner import simulate  # noqa: E402
 
 RTOL = 1e-12
@@ -91,7 +92,7 @@ def record_and_export(name: str, duration: float, d):
     period = config.control_period
     t_end = max(config.n_steps - 1, 0) * config.dt  # the last control instant (as the compiled loop)
     fresh = build_run(scn, text).controllers[AGENT]  # a second, unstepped controller
-    bundle = core.export_agent_bundle(fresh, d / "bundle", period, t_end)
+    bundle = export_agent_bundle(fresh, d / "bundle", period, t_end)
     sensors = d / "sensors.txt"
     np.savetxt(sensors, rows, fmt="%.17g", header="t q dq of agent 0 at each control instant")
     return dict(rows=rows, tau=tau, period=period, t_end=t_end, bundle=bundle, sensors=sensors, dir=d, fresh=fresh)
@@ -144,7 +145,7 @@ def load_torques(path) -> np.ndarray:
 
 def test_bundle_fields(recorded):
     a = read_agent_arrays(recorded["bundle"])
-    assert a["law"] == ["adaptive"] and a["bundle_format"][0, 0] == 1 and a["agent"][0, 0] == AGENT
+    assert a["law"] == ["adaptive"] and a["bundle_format"][0, 0] == 2 and a["agent"][0, 0] == AGENT
     n = len(a["desired_t"])
     assert n == round(recorded["t_end"] / recorded["period"]) + 1
     assert a["desired_R"].shape == (n, 9) and a["epoch_B"].shape[1] == 36

@@ -144,7 +144,6 @@ def _config_errors():
         (dict(backend="mujoco"), "backend"),
         (dict(control_rate=500.0), "control_rate"),
         (dict(sensor=SensorModel(noise_q_std=1e-4)), "sensor"),
-        (dict(integrator="radau", implementation="compiled"), "implementation"),
         (dict(rtol=0.0), "rtol"),
     ]
 
@@ -155,6 +154,19 @@ def test_what_continuous_control_cannot_do_is_refused_in_one_line(fields, named)
         SimulationConfig(1.0, control="continuous", **fields)
     msg = str(e.value)
     assert "\n" not in msg and named in msg
+
+
+def test_the_compiled_core_refuses_an_implicit_integrator():
+    """Radau / BDF run in the Python implementation only: the decision refuses them, naming the integrator."""
+    from coopmanip.sim.compiled import available, decide
+
+    if not available()[0]:
+        pytest.skip("the compiled core is not installed")
+    with pytest.raises(InputError) as e:
+        decide("compiled", [], control="continuous", integrator="radau")
+    msg = str(e.value)
+    assert "\n" not in msg and 'integrator "radau"' in msg and 'implementation = "python"' in msg
+    assert decide(None, [], control="continuous", integrator="radau").implementation == "python"
 
 
 def test_failure_times_are_stepped_to_exactly(four_ur5):

@@ -213,10 +213,26 @@ def test_static_below_coulomb_is_refused(layout):
         one_arm(layout, ArmTruth(coulomb_friction=0.5, static_friction=0.4))
 
 
-@pytest.mark.parametrize("kw", [{"backend": "mujoco"}, {"implementation": "compiled"}], ids=["mujoco", "compiled"])
-def test_mujoco_and_the_compiled_core_are_refused(layout, kw):
+def test_mujoco_is_refused(layout):
     plant = one_arm(layout, ArmTruth(coulomb_friction=0.1, static_friction=0.2))
     with pytest.raises(InputError) as e:
-        SimulationConfig(1.0, **kw).validate(plant)
+        SimulationConfig(1.0, backend="mujoco").validate(plant)
     msg = str(e.value)
-    assert "static_friction" in msg and 'backend "pinocchio", implementation "python"' in msg and "\n" not in msg
+    assert "static_friction" in msg and 'backend "pinocchio" only' in msg and "\n" not in msg
+
+
+def test_the_compiled_core_is_refused(layout):
+    """Static friction has no compiled twin: asked for, the compiled core is refused in one line;
+    left open, the Python implementation runs it."""
+    from coopmanip.sim.compiled import available, decide
+
+    if not available()[0]:
+        pytest.skip("the compiled core is not installed")
+    plant = one_arm(layout, ArmTruth(coulomb_friction=0.1, static_friction=0.2))
+    with pytest.raises(InputError) as e:
+        decide("compiled", [], plant)
+    msg = str(e.value)
+    assert "static joint friction (truth.static_friction)" in msg and 'implementation = "python"' in msg
+    assert "\n" not in msg
+    d = decide(None, [], plant)
+    assert d.implementation == "python" and "static joint friction" in d.reason

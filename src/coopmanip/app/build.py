@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import functools
 import logging
-from pathlib import Path
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -173,7 +173,7 @@ def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None) -
         for i, arm in enumerate(arms)
     ]
     decision = decide(
-        sim.implementation, controllers, plant, dist.plant, sim.backend, sim.control, sim.integrator
+        sim.implementation, controllers, plant, dist.plant, distribution, sim.backend, sim.control, sim.integrator
     )
     warnings = []
     if decision.missing == ("the core",):  # the install lacks it: a warning, as every such run says

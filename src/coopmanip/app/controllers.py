@@ -35,6 +35,8 @@ class _ControllerCommon(_Spec):
 
     update_on_failure: bool = True
     internal_wrench: list[Vec6] | None = None
+    if TYPE_CHECKING:  # each spec's own Literal field (pydantic must not see a field here)
+        kind: str
     #: Upper bounds (exclusive) of fields, by name.
     below_fields: ClassVar[dict[str, float]] = {}
     law: ClassVar[Law | None] = None
@@ -57,7 +59,9 @@ class _ControllerCommon(_Spec):
             if isinstance(x, FunnelSpec):
                 x = x.to_domain()
             elif isinstance(x, (list, tuple)):
-                x = [e.to_domain() if isinstance(e, FunnelSpec) else (list(e) if isinstance(e, tuple) else e) for e in x]
+                x = [
+                    e.to_domain() if isinstance(e, FunnelSpec) else (list(e) if isinstance(e, tuple) else e) for e in x
+                ]
             out[f.name] = x
         return out
 
@@ -75,7 +79,7 @@ def _annotation(f: GainField) -> Any:
     elif s.kind == "flag":
         t = bool
     elif s.kind == "choice":
-        t = Literal[s.choices]  # type: ignore[valid-type]
+        t = Literal[s.choices]
     elif s.kind == "funnels":
         t = FunnelSpec | list[FunnelSpec]
     elif s.kind == "vector":
@@ -89,7 +93,7 @@ def _annotation(f: GainField) -> Any:
 def spec_class(law: Law) -> type[_ControllerCommon]:
     """The pydantic spec of ``law``'s ``[controller]`` table, from its declaration."""
     schema = law.schema
-    fields: dict[str, Any] = {"kind": (Literal[schema.kind], ...)}  # type: ignore[valid-type]
+    fields: dict[str, Any] = {"kind": (Literal[schema.kind], ...)}
     for f in schema.scenario_fields():
         d = f.scenario_default
         default = ... if d is dataclasses.MISSING else (list(d) if isinstance(d, tuple) else d)
@@ -136,4 +140,3 @@ if TYPE_CHECKING:
 else:
     # The schema: a tagged union of every spec (Union of a tuple: ruff must not rewrite it as X | Y).
     ControllerSpec = Annotated[Union[tuple(CONTROLLERS.values())], Field(discriminator="kind")]  # noqa: UP007
-

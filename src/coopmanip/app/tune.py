@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.schema import family_of
+from ..control.laws import family_of
 from ..errors import InputError
 from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, write_row
 from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text

@@ -149,7 +149,7 @@ def default_gains(scenario: dict, factor_range: tuple[float, float] = FACTOR_RAN
     kind = scenario["controller"]["kind"]
     if kind == "custom":
         raise InputError(
-            "controller.kind = \"custom\": a user's law declares no gains to tune by default; name them with "
+            'controller.kind = "custom": a user\'s law declares no gains to tune by default; name them with '
             "--gain controller.params.NAME"
         )
     if kind not in DEFAULT_GAINS:

@@ -118,7 +118,9 @@ def build_custom(factory: str, fn: Callable, ctx: AgentContext, params: Mapping[
     try:
         law = fn(ctx, **params)
     except TypeError as e:  # most often a parameter the function does not take
-        raise InputError(f"controller.factory = {factory!r} (agent {ctx.index}): {e}; check controller.params") from None
+        raise InputError(
+            f"controller.factory = {factory!r} (agent {ctx.index}): {e}; check controller.params"
+        ) from None
     except Exception as e:
         raise InputError(
             f"controller.factory = {factory!r} raised {type(e).__name__} for agent {ctx.index}: {e}"
@@ -195,8 +197,9 @@ class GuardedLaw:
         try:
             tau = np.asarray(out.tau, dtype=float)
         except (TypeError, ValueError) as e:
-            raise LawError(f"agent {self.agent}: the law {self.factory} returned a torque that is not numbers ({e})",
-                           t, "tau_cmd") from None
+            raise LawError(
+                f"agent {self.agent}: the law {self.factory} returned a torque that is not numbers ({e})", t, "tau_cmd"
+            ) from None
         if tau.shape != (self.nv,):
             raise LawError(
                 f"agent {self.agent}: the law {self.factory} returned tau of shape {tau.shape} at t = {t:.4f} s; "

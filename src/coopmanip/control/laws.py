@@ -19,7 +19,7 @@ from .adaptive import PaperDelta
 from .base import AgentContext, AgentController
 from .schema import LawSchema
 
-__all__ = ["LawSetup", "Law", "LAWS", "law_of", "schema_of"]
+__all__ = ["LawSetup", "Law", "LAWS", "family_of", "law_of", "schema_of"]
 
 
 @dataclass(frozen=True)
@@ -111,3 +111,10 @@ def law_of(controller: object) -> Law | None:
     s = schema_of(controller)
     law = LAWS.get(s.kind) if s is not None else None
     return law if law is not None and type(controller) is law.controller else None
+
+
+def family_of(kind: str) -> str:
+    """The :attr:`~coopmanip.control.schema.LawSchema.family` of a built-in law's ``kind``;
+    ``"other"`` for any other kind (a user's law)."""
+    law = LAWS.get(kind)
+    return law.schema.family if law is not None else "other"

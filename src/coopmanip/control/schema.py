@@ -33,7 +33,6 @@ from typing import Any, Literal
 
 __all__ = [
     "DIMENSIONS",
-    "family_of",
     "FUNNEL_OUTPUTS",
     "Kind",
     "Param",
@@ -163,7 +162,8 @@ class LawSchema:
     gains); ``offline``, ``state``, ``outputs`` as in the module docstring; ``model``:
     ``"true"`` for a baseline built from the true arm and object (perfect knowledge);
     ``family``: the paper's law it is (or varies), which picks its figures and analyses
-    (``"adaptive"``, ``"ppc"``: funnels, the sampled-data margin; ``"other"``); ``needs_trajectory``; ``square_only``: needs as many joints as task coordinates;
+    (``"adaptive"``, ``"ppc"``: funnels, the sampled-data margin; ``"other"``);
+    ``needs_trajectory``; ``square_only``: needs as many joints as task coordinates;
     ``cxx``: the compiled twin's C++ class (``coopmanip::control::<cxx>``, with its header
     ``cxx_header``), ``None`` for a Python-only law.
     """
@@ -236,11 +236,3 @@ def resolve_size(size: int | str | None, dims: Mapping[str, int]) -> int:
     if size is None:
         return 1
     return int(dims[size.rstrip("?")])
-
-
-def family_of(kind: str) -> str:
-    """The :attr:`LawSchema.family` of a built-in law's ``kind``; ``"other"`` for any other kind."""
-    from .laws import LAWS
-
-    law = LAWS.get(kind)
-    return law.schema.family if law is not None else "other"

@@ -227,8 +227,10 @@ class SimulationConfig:
                 'truth.coulomb_friction to 0 or use backend = "pinocchio"'
             )
         if plant.static_friction is not None and self.backend != "pinocchio":
-            raise InputError('static joint friction (truth.static_friction) runs on backend "pinocchio" only; '
-                             "set it, or static_friction = 0")
+            raise InputError(
+                'static joint friction (truth.static_friction) runs on backend "pinocchio" only; '
+                "set it, or static_friction = 0"
+            )
         if plant.static_friction is not None and self.control == "continuous":
             raise InputError(
                 "static joint friction (truth.static_friction) switches between sticking and sliding once per "

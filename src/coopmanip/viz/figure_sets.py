@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..control.schema import family_of
+from ..control.laws import family_of
 from ..io.results import SimulationResult
 from .adaptive import _adaptation_figure, adaptive_figures
 from .data import _ADAPTIVE_KEYS, _PPC_KEYS, _has

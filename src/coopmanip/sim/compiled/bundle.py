@@ -111,7 +111,11 @@ def export_agent_bundle(controller, directory, control_period: float, t_end: flo
         _param(w, name, kind, params[name])
     last = len(ctx.desired) - 1 if ctx.desired is not None else 0
     header = _HEADER.format(
-        fmt=cc.BUNDLE_FORMAT, agent=int(ctx.index), law=schema.kind, arm=ctx.arm.name or "(unnamed)", last=last,
+        fmt=cc.BUNDLE_FORMAT,
+        agent=int(ctx.index),
+        law=schema.kind,
+        arm=ctx.arm.name or "(unnamed)",
+        last=last,
         t_end=t_end,
     )
     return cc.write_bundle(directory, controller.ctx.arm.model.saveToString(), w, header)

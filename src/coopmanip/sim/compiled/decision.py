@@ -58,8 +58,9 @@ class Decision:
         return {"implementation": self.implementation, "implementation_reason": self.reason}
 
 
-def _missing(controllers, plant, disturbances, backend: str, control: str, integrator: str) -> list[str]:
+def _missing(controllers, plant, disturbances, distribution, backend: str, control: str, integrator: str) -> list[str]:
     from ..disturbances import PaperAgentDisturbance, PaperObjectDisturbance
+    from .convert import isotropic_J_star
     from .laws import continuous_table, no_compiled_form
 
     out = []
@@ -69,7 +70,7 @@ def _missing(controllers, plant, disturbances, backend: str, control: str, integ
         out.append(f'integrator "{integrator}" (the compiled core has Dormand-Prince only)')
     if plant is not None and plant.static_friction is not None:
         out.append("static joint friction (truth.static_friction)")
-    for i, c in enumerate(controllers):
+    for c in controllers:
         why = no_compiled_form(c)
         if not why and control == "continuous":
             try:
@@ -83,6 +84,11 @@ def _missing(controllers, plant, disturbances, backend: str, control: str, integ
         if not isinstance(d, (PaperAgentDisturbance, PaperObjectDisturbance)):
             out.append(f"the disturbance {type(d).__name__} (only the paper's disturbances are compiled)")
             break
+    if distribution is not None and distribution.method == "erhart_hirche" and not isotropic_J_star(distribution):
+        out.append(
+            "the logged internal wrench of an Erhart-Hirche distribution with anisotropic J* "
+            "(give scalar distribution.J_star values)"
+        )
     return out
 
 
@@ -91,12 +97,14 @@ def decide(
     controllers: Sequence,
     plant=None,
     disturbances: Sequence = (),
+    distribution=None,
     backend: str = "pinocchio",
     control: str = "sampled",
     integrator: str = "dopri5",
 ) -> Decision:
     """The implementation of a run (module docstring); ``requested``: the scenario's
-    ``simulation.implementation`` (``None``: left open)."""
+    ``simulation.implementation`` (``None``: left open); ``distribution``: the run's load
+    distribution (its logged internal wrench)."""
     if requested not in (None, "compiled", "python"):
         raise InputError(f'simulation.implementation = "{requested}": use "compiled", "python" or leave it out')
     if requested == "python":
@@ -106,7 +114,7 @@ def decide(
         if requested == "compiled":
             raise InputError(f'simulation.implementation = "compiled": {why}; {MISSING_HINT}, or use "python"')
         return Decision("python", f"the compiled core is unavailable ({why}); {MISSING_HINT}", ("the core",))
-    missing = tuple(_missing(controllers, plant, disturbances, backend, control, integrator))
+    missing = tuple(_missing(controllers, plant, disturbances, distribution, backend, control, integrator))
     if requested == "compiled":
         if missing:
             raise InputError(

@@ -76,8 +76,10 @@ def compiled_params(controller) -> dict:
     if form is not None:
         return form(controller)
     dims = dims_of(controller)
-    out = {f.name: _value(f.spec.kind, f.spec.size, getattr(controller.gains, f.name), dims)
-           for f in schema.compiled_fields()}
+    out = {
+        f.name: _value(f.spec.kind, f.spec.size, getattr(controller.gains, f.name), dims)
+        for f in schema.compiled_fields()
+    }
     offline = controller.offline_data() if schema.offline else {}
     for o in schema.offline:
         out[o.name] = _value(o.kind, o.size, offline[o.name], dims)
@@ -114,8 +116,9 @@ def _core_law(schema: LawSchema):
     return cls
 
 
-def compile_controller(controller, control_period: float | None = None, t_end: float | None = None,
-                       t0: float = 0.0, desired=None) -> CompiledController:
+def compile_controller(
+    controller, control_period: float | None = None, t_end: float | None = None, t0: float = 0.0, desired=None
+) -> CompiledController:
     """The C++ twin of a Python agent controller, as a drop-in :class:`CompiledController`.
 
     ``control_period`` (s) and ``t_end`` (s) define the grid on which the desired
@@ -139,8 +142,9 @@ def compile_controller(controller, control_period: float | None = None, t_end: f
         if control_period is None or t_end is None:
             raise ValueError("compile_controller: control_period and t_end are needed to sample the trajectory")
         desired = sample_trajectory(ctx.trajectory, control_period, t_end, t0)
-    law = _core_law(schema)(agent_context(controller, desired if schema.needs_trajectory else None),
-                            compiled_params(controller))
+    law = _core_law(schema)(
+        agent_context(controller, desired if schema.needs_trajectory else None), compiled_params(controller)
+    )
     return CompiledController(law, controller)
 
 

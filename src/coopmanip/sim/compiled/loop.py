@@ -150,7 +150,9 @@ def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbance
     N = plant.n_agents
     if len(controllers) != N:
         raise ValueError(f"simulate: {len(controllers)} controllers for {N} agents")
-    decide("compiled", controllers, plant, disturbances, config.backend, config.control, config.integrator)
+    decide(
+        "compiled", controllers, plant, disturbances, distribution, config.backend, config.control, config.integrator
+    )
     import coopmanip_core as cc
 
     compiled = _compile_laws(controllers, config)
