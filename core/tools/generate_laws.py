@@ -100,7 +100,7 @@ def comment(f: dict) -> str:
 
 
 def law_block(schema: LawSchema) -> str:
-    cxx, b = schema.cxx, base_name(schema)
+    cxx = schema.cxx
     fs = fields(schema)
     lines = [f"    // --- {schema.kind}: {schema.title} " + "-" * max(0, 60 - len(schema.kind) - len(schema.title))]
     lines.append(f"    struct {cxx};")
@@ -148,8 +148,7 @@ def visit_field(schema: LawSchema, f: dict) -> str:
     if k == "funnels":
         return f'v.funnels("{n}", p.{n});'
     if k == "choice":
-        names = ", ".join(f'"{c}"' for c in f["choices"])
-        return f'{{ static const char * const names[] = {{{names}}}; v.choice("{n}", p.{n}, names, {len(f["choices"])}); }}'
+        return f'v.choice("{n}", p.{n}, choices_{n}, {len(f["choices"])});'
     return f'v.vector("{n}", p.{n}, "{size_text(f["size"])}", {has});'
 
 
@@ -174,6 +173,12 @@ def traits(schema: LawSchema, fs: list[dict]) -> list[str]:
         f'      static constexpr const char * name = "{cxx}";',
         f"      static constexpr bool has_state = {'true' if schema.state else 'false'};",
         f"      static constexpr bool needs_trajectory = {'true' if schema.needs_trajectory else 'false'};",
+    ]
+    for f in fs:
+        if f["kind"] == "choice":
+            names = ", ".join(f'"{c}"' for c in f["choices"])
+            out.append(f"      static constexpr const char * choices_{f['name']}[] = {{{names}}};")
+    out += [
         "",
         "      /// v.real / v.vector / v.choice / v.funnels / v.flag (name, member, ...) for every parameter.",
         "      template<typename V>",
