@@ -37,13 +37,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-agents = pytest.importorskip("coopmanip_core.agents")
+pytest.importorskip("coopmanip_core")
 from coopmanip_core import _laws  # noqa: E402
+
+from coopmanip.sim.compiled import convert  # noqa: E402
+from coopmanip.sim.compiled.laws import compile_controller  # noqa: E402
 
 from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains, PaperDelta  # noqa: E402
 from coopmanip.control.base import AgentContext, ControllerStop  # noqa: E402
 from coopmanip.control.computed_torque import ComputedTorque, ComputedTorqueGains  # noqa: E402
 from coopmanip.control.gravity import GravityCompensation  # noqa: E402
+from coopmanip.control.impedance import ImpedanceController, ImpedanceGains  # noqa: E402
 from coopmanip.control.ppc import Funnel, FunnelViolation, PPCController, PPCGains, paper_ppc_gains  # noqa: E402
 from coopmanip.conventions import rpy_from_matrix  # noqa: E402
 from coopmanip.models.arm import SingularConfigurationError, ee_placement, load_arm, task_jacobian  # noqa: E402
@@ -56,7 +60,6 @@ from coopmanip.sim.config import SimulationConfig  # noqa: E402
 from coopmanip.sim.plant import build_plant, consistent_state  # noqa: E402
 from coopmanip.sim.runner import simulate  # noqa: E402
 
-compile_controller = agents.compile_controller
 
 RTOL = 1e-12
 T = 1e-3  # control period of every case (s)
@@ -236,7 +239,7 @@ def grid(n, t0=0.0):
 
 
 def test_desired_table_is_the_trajectory_on_the_grid():
-    tab = agents.sample_trajectory(TRAJ_A, T, 0.05)
+    tab = convert.sample_trajectory(TRAJ_A, T, 0.05)
     assert len(tab) == 51
     for k in (0, 17, 50):
         t = k * T
@@ -252,7 +255,7 @@ def test_desired_table_is_the_trajectory_on_the_grid():
         tab.index(0.051)
     with pytest.raises(IndexError, match="outside the table"):
         tab.index(-T)
-    assert agents.sample_trajectory(TRAJ_A, T, 0.05) is tab  # shared between agents
+    assert convert.sample_trajectory(TRAJ_A, T, 0.05) is tab  # shared between agents
 
 
 def test_a_call_off_the_grid_is_refused(ur5_box):
@@ -315,7 +318,7 @@ def test_adaptive_random_state_sequence(ur5_box, ur5_paper, name, rng):
         py, cc = adaptive_pair(chain, i, TRAJ_A, N_STATES * T, **ADAPTIVE_CASES[name])
         Q, DQ = random_states(chain, i, N_STATES, rng)
         assert replay(f"adaptive/{name}/{lname}", py, cc, grid(N_STATES), Q, DQ) == N_STATES
-        np.testing.assert_allclose(cc.data.theta_i, py.theta_i, rtol=0, atol=RTOL * np.abs(py.theta_i).max())
+        np.testing.assert_allclose(_laws.state(cc.data)["theta_i"], py.theta_i, rtol=0, atol=RTOL * np.abs(py.theta_i).max())
 
 
 def test_adaptive_sign_tracks_are_exercised(ur5_paper, rng):
@@ -459,7 +462,7 @@ def test_fused_regressor_is_the_polarized_one(ur5_box, planar, rng):
     from coopmanip.models.arm import task_regressor
 
     for arm in (ur5_box.arms[0], planar.arms[1]):
-        ca = core.arm_from_python(arm)
+        ca = convert.arm_from_python(arm)
         assert _laws.fused_regressor_applies(ca)
         cd, d = core.ArmData(ca), arm.create_data()
         for _ in range(20):
@@ -508,14 +511,13 @@ def ppc_random_starts(case, chain, traj, rng, n=N_STATES, sq=0.01, sdq=0.05, ste
         dq = sdq * rng.normal(size=q0.size)
         t0 = float(rng.integers(0, 900)) * T
         r_py, r_c = run_both(lambda: py.initialize(t0, q, dq), lambda: cc.initialize(t0, q, dq), f"{case} init {s}")
-        if py.A_v is None or not cc.data.initialized:  # refused (compared above)
-            assert not cc.data.initialized
+        if py.A_v is None or cc.stop.stopped:  # refused (compared above)
+            assert cc.stop.stopped
             continue
         started += 1
         ts = [t0 + k * T for k in range(steps)]
+        # The funnels' amplitudes A_s, A_v are compared through rho_s, rho_v at every step.
         replay(case, py, cc, ts, [q + k * T * dq for k in range(steps)], [dq] * steps, init=False)
-        np.testing.assert_allclose(cc.data.A_s, py.A_s, rtol=RTOL)
-        np.testing.assert_allclose(cc.data.A_v, py.A_v, rtol=RTOL)
     return started
 
 
@@ -637,7 +639,7 @@ def test_ppc_funnel_exit_in_the_loop(ur5_paper):
     for compiled in (False, True):
         ctrls = [PPCController(c.ctx(i, TRAJ_P), gains) for i in range(4)]
         if compiled:
-            ctrls = agents.compile_controllers(ctrls, T, 0.2)
+            ctrls = [compile_controller(c, T, 0.2) for c in ctrls]
         r = simulate(
             c.plant,
             ctrls,
@@ -668,6 +670,23 @@ def test_computed_torque_random_state_sequence(ur5_box, planar, layout, rng):
         cc = compile_controller(ComputedTorque(c.ctx(i, traj), gains), T, N_STATES * T)
         Q, DQ = random_states(c, i, N_STATES, rng)
         assert replay(f"computed_torque/{layout}", py, cc, grid(N_STATES), Q, DQ) == N_STATES
+
+
+@pytest.mark.parametrize("layout", ["box", "planar"])
+def test_impedance_random_state_sequence(ur5_box, planar, layout, rng):
+    """The impedance baseline (its C++ twin written from its declaration alone), with anisotropic
+    gains and the internal-wrench term. The desired motion stays near the chain's pose:
+    log3 is ill-conditioned near a half turn, where two implementations differ by their
+    round-off over sin(angle)."""
+    c = ur5_box if layout == "box" else planar
+    traj = planar_trajectory(c.X_WO)
+    gains = ImpedanceGains(K=[1500, 1400, 1300, 150, 140, 130], D=[100, 90, 80, 10, 9, 8])
+    for i in range(len(c.arms)):
+        kw = dict(internal_wrench_O=squeeze(c))
+        py = ImpedanceController(c.ctx(i, traj, **kw), gains)
+        cc = compile_controller(ImpedanceController(c.ctx(i, traj, **kw), gains), T, N_STATES * T)
+        Q, DQ = random_states(c, i, N_STATES, rng)
+        assert replay(f"impedance/{layout}", py, cc, grid(N_STATES), Q, DQ) == N_STATES
 
 
 @pytest.mark.parametrize("layout", ["box", "planar"])
@@ -753,7 +772,7 @@ def test_drop_in_closed_loop(ur5_paper, law):
     for compiled in (False, True):
         ctrls = [make(i) for i in range(4)]
         if compiled:
-            ctrls = agents.compile_controllers(ctrls, T, 0.05)
+            ctrls = [compile_controller(c, T, 0.05) for c in ctrls]
         runs.append(
             simulate(
                 c.plant, ctrls, c.q0, c.v0, SimulationConfig(0.05, log_every=1), trajectory=traj, distribution=c.dist
@@ -791,12 +810,13 @@ int posix_memalign(void **p, size_t a, size_t n) {
 
 ALLOC_SCRIPT = r"""
 import numpy as np, pinocchio as pin
-import coopmanip_core.agents as agents
 from coopmanip_core import _laws
+from coopmanip.sim.compiled.laws import compile_controller
 from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains, PaperDelta
 from coopmanip.control.base import AgentContext
 from coopmanip.control.computed_torque import ComputedTorque
 from coopmanip.control.gravity import GravityCompensation
+from coopmanip.control.impedance import ImpedanceController
 from coopmanip.control.ppc import PPCController, paper_ppc_gains
 from coopmanip.models.grasp import LoadDistribution
 from coopmanip.models.layouts import paper_four_ur5, two_planar_widowx
@@ -822,8 +842,9 @@ for L, traj, jstar in ((paper_four_ur5(), paper_simulation_trajectory(np.pi / 9)
                                                                        projection=((-1e3, 1e3), (-1e3, 1e3))))),
                     ("ppc", PPCController(ctx, paper_ppc_gains(L.arms[0].task))),
                     ("computed_torque", ComputedTorque(ctx)),
+                    ("impedance", ImpedanceController(ctx)),
                     ("gravity", GravityCompensation(ctx))):
-        cc = agents.compile_controller(c, 1e-3, 0.1)
+        cc = compile_controller(c, 1e-3, 0.1)
         print(name, *_laws._count_allocations(cc.law, cc.data, ts, Q, DQ))
 # a redundant Panda under PPC: the null-space term (difference, J J^T factorization)
 import pinocchio as pin
@@ -835,7 +856,7 @@ X = ee_placement(arm, arm.create_data(), arm.home())
 g = Grasp(pin.SE3.Identity())
 ctx = AgentContext(0, arm, g, [g.p_EO_O], LoadDistribution.create([1.0], [1.0], [g.p_EO_O]), box((0.1,) * 3, 1.0),
                    trajectory=ConstantPose(X.translation, rpy_from_matrix(X.rotation)))
-cc = agents.compile_controller(PPCController(ctx, paper_ppc_gains(arm.task)), 1e-3, 0.1)
+cc = compile_controller(PPCController(ctx, paper_ppc_gains(arm.task)), 1e-3, 0.1)
 Q = np.tile(arm.home(), (50, 1)) + 1e-3 * np.sin(np.arange(50))[:, None]
 print("ppc_panda", *_laws._count_allocations(cc.law, cc.data, ts, Q, np.full((50, 7), 0.01)))
 """
@@ -858,7 +879,7 @@ def test_no_heap_allocation_in_a_step(tmp_path):
         [sys.executable, "-c", textwrap.dedent(ALLOC_SCRIPT)], env=env, capture_output=True, text=True, check=True
     ).stdout
     rows = [line.split() for line in out.strip().splitlines()]
-    assert len(rows) == 9, out
+    assert len(rows) == 11, out
     for name, n_init, n_steps in rows:
         assert (int(n_init), int(n_steps)) == (0, 0), (
             f"{name}: {n_init} allocations in initialize, {n_steps} in 50 steps"
