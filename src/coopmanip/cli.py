@@ -124,9 +124,10 @@ def _print_check(rep) -> None:
 
 def cmd_check(args) -> int:
     from .app.check import check_scenario
+    from .app.scenario import scenario_folder
 
     scn, text = _load(args.scenario)
-    rep = check_scenario(scn, text)
+    rep = check_scenario(scn, text, folder=scenario_folder(args.scenario))
     print(f"check {scn.name}: {'feasible' if rep.ok else 'NOT feasible'}")
     _print_check(rep)
     if not rep.ok:
@@ -190,6 +191,9 @@ def _summary(metrics: dict) -> str:
         ("simulated / wall time", f"{_num(m.get('sim_time_s'), digits=4)} s / {_num(m.get('wall_time_s'), 's', 3)}"),
         ("real-time factor", _num(m.get("realtime_factor"), digits=3)),
     ]
+    if m.get("implementation"):
+        why = m.get("implementation_reason")
+        rows.append(("implementation", f"{m['implementation']} ({why})" if why else str(m["implementation"])))
     if "max_position_error_m" in m:
         no_funnel = f"no funnels ({m.get('controller')})" if m.get("funnel_ratio_max") is None else None
         funnels = (
@@ -247,6 +251,7 @@ def _warn_stale(out: Path, overwrite: bool) -> None:
 
 def cmd_run(args) -> int:
     from .app.run import run
+    from .app.scenario import scenario_folder
 
     scn, text = _load(args.scenario)
     out = Path(args.out)
@@ -262,6 +267,7 @@ def cmd_run(args) -> int:
             progress=bar,
             overwrite=args.overwrite,
             view3d=not (args.no_view3d or args.no_figures),
+            folder=scenario_folder(args.scenario),
         )
     finally:
         bar.close()
@@ -307,6 +313,7 @@ def _range(text: str, option: str) -> tuple[float, float]:
 
 
 def cmd_tune(args) -> int:
+    from .app.scenario import scenario_folder
     from .app.tune import evidence_dir, settings_for, tune_scenario
 
     scn, text = _load(args.scenario)
@@ -335,6 +342,7 @@ def cmd_tune(args) -> int:
             scheduler=args.scheduler,
             overwrite=args.overwrite,
             progress=lambda k, n: bar(k / n),
+            law_folder=str(f) if (f := scenario_folder(args.scenario)) is not None else None,
         )
     except KeyboardInterrupt:
         bar.close()
@@ -379,11 +387,14 @@ def cmd_tune(args) -> int:
 
 def cmd_compare(args) -> int:
     from .app.compare import compare_engines
+    from .app.scenario import scenario_folder
 
     scn, text = _load(args.scenario)
     out = Path(args.out)
     _warn_stale(out, args.overwrite)
-    cmp = compare_engines(scn, out, text=text, duration=args.duration, overwrite=args.overwrite)
+    cmp = compare_engines(
+        scn, out, text=text, duration=args.duration, overwrite=args.overwrite, folder=scenario_folder(args.scenario)
+    )
     print(f"{scn.name}: Pinocchio against MuJoCo -> {args.out}")
     rows = cmp.table()
     w = max(len(k) for k, _ in rows)
@@ -400,9 +411,11 @@ def _quiet_dask(args) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from .app.sweep import load_sweep, read_runs, sweep
+    from .app.scenario import scenario_folder
+    from .app.sweep import base_scenario, load_sweep, read_runs, sweep
 
     spec, text = load_sweep(args.sweep)
+    law_folder = scenario_folder(base_scenario(spec, args.sweep))
     _quiet_dask(args)
     bar = Progress(spec.name, enabled=not args.verbose)
     try:
@@ -414,6 +427,7 @@ def cmd_sweep(args) -> int:
             scheduler=args.scheduler,
             keep_results=args.keep_results,
             progress=lambda done, total: bar(done / total),
+            law_folder=str(law_folder) if law_folder is not None else None,
         )
     except KeyboardInterrupt:
         bar.close()

@@ -130,10 +130,14 @@ def _load_arms(scn: Scenario) -> tuple[list[ArmModel], list[Grasp], list[ArmTrut
     return arms, grasps, truths
 
 
-def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None) -> RunSetup:
+def build_run(
+    scn: Scenario, text: str = "", folder: str | Path | None = None, controllers: bool = True
+) -> RunSetup:
     """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages.
 
-    ``folder``: the scenario file's folder, where a user's law (``controller.factory``) is looked up first."""
+    ``folder``: the scenario file's folder, where a user's law (``controller.factory``) is looked up first.
+    ``controllers=False`` builds the scene without the agents' controllers (to draw or render a
+    result: a user's law need not be found then); the run then has no implementation decision."""
     n = len(scn.arms)
     arms, grasps, truths = _load_arms(scn)
     obj_true = scn.object.to_domain()
@@ -165,15 +169,18 @@ def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None) -
         return context(i, true_arm(arm, truths[i], i), obj_true)
 
     folder = Path(folder) if folder is not None else None
-    controllers = [
+    agents = [
         c.build(
             LawSetup(context(i, arm, obj_nom), functools.partial(true_context, i, arm), dist.deltas[i], sim.duration),
             folder,
         )
         for i, arm in enumerate(arms)
+        if controllers
     ]
-    decision = decide(
-        sim.implementation, controllers, plant, dist.plant, distribution, sim.backend, sim.control, sim.integrator
+    decision = (
+        decide(sim.implementation, agents, plant, dist.plant, distribution, sim.backend, sim.control, sim.integrator)
+        if controllers
+        else Decision("python", "the scene only (no controllers built)")
     )
     warnings = []
     if decision.missing == ("the core",):  # the install lacks it: a warning, as every such run says
@@ -203,7 +210,7 @@ def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None) -
         q0,
         v0,
         X_WO0,
-        controllers,
+        agents,
         config,
         dist.plant,
         limits,

@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from ..control.base import ControllerStop
 from ..control.bounds import DynamicBounds, ppc_bounds
+from ..control.laws import schema_of
 from ..control.ppc import PPCController, as_ppc
 from ..dynamics.coupled import AgentState, coupled_dynamics
 from ..errors import InputError
@@ -341,6 +342,12 @@ def _controllers_start(rs: RunSetup, rep: CheckReport) -> None:
         ppc = as_ppc(ctrl)
         if i == 0 and ppc is not None:
             _appendix_a(rs, ppc, rep)
+        if i == 0 and schema_of(ctrl) is None:
+            rep.info.append(
+                f"controller: a user's law ({getattr(ctrl, 'factory', type(ctrl).__name__)}): checked that it "
+                "starts and that its first command is finite and within the limits; check cannot judge its "
+                "stability, its error bounds or its torque need along the run"
+            )
 
 
 def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
@@ -454,10 +461,11 @@ def check_run(rs: RunSetup, n_samples: int = 200) -> CheckReport:
     return rep
 
 
-def check_scenario(scn: Scenario, text: str = "", n_samples: int = 200) -> CheckReport:
-    """Build the scenario and check it; a scenario that does not build is one problem."""
+def check_scenario(scn: Scenario, text: str = "", n_samples: int = 200, folder=None) -> CheckReport:
+    """Build the scenario and check it; a scenario that does not build is one problem.
+    ``folder``: the scenario file's (a user's law is looked up there first)."""
     try:
-        rs = build_run(scn, text)
+        rs = build_run(scn, text, folder)
     except InputError as e:  # a field, unknown robot, centroid, unreachable grasp, ...
         rep = CheckReport()
         rep.problem(str(e))

@@ -33,7 +33,7 @@ from ..errors import InputError
 from ..io.outputs import commit_output, discard_output, prepare_output
 from ..io.results import SimulationResult
 from .run import RunOutcome, run, with_duration
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, load_scenario, scenario_folder
 
 __all__ = ["EngineComparison", "compare_results", "compare_engines", "ENGINES_COMPARED"]
 
@@ -173,6 +173,7 @@ def compare_engines(
     duration: float | None = None,
     figures: bool = True,
     overwrite: bool = False,
+    folder: str | Path | None = None,
 ) -> EngineComparison:
     """Run ``scenario`` on both engines into ``out`` and compare them.
 
@@ -184,6 +185,7 @@ def compare_engines(
     model (Coulomb or static joint friction) with one line (:class:`InputError`).
     """
     if isinstance(scenario, str):
+        folder = scenario_folder(scenario) if folder is None else folder
         scenario, text = load_scenario(scenario)
     scn = with_duration(scenario, duration)
     if scn.simulation.control != "sampled":
@@ -203,6 +205,7 @@ def compare_engines(
                 figures=False,
                 keep_result=True,
                 check=engine == ENGINES_COMPARED[0],  # one set-up: checked once
+                folder=folder,
             )
         results = {e: o.result for e, o in outcomes.items()}
         assert all(r is not None for r in results.values())  # keep_result

@@ -25,7 +25,7 @@ from ..viz import scenario_figures
 from .build import RunSetup, build_run
 from .check import CheckReport, check_run
 from .metrics import compute_metrics
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, load_scenario, scenario_folder
 
 __all__ = ["RunOutcome", "run", "with_duration", "STOP_KINDS"]
 
@@ -82,9 +82,9 @@ def _log_stale_staging(stale: Sequence[Path], overwrite: bool) -> None:
             log.warning("%s is the staging folder of a killed run; `coopmanip clean` removes it", p)
 
 
-def _build_and_check(scn: Scenario, text: str, check: bool) -> _CheckedSetup:
+def _build_and_check(scn: Scenario, text: str, check: bool, folder: Path | None = None) -> _CheckedSetup:
     """Build ``scn`` and check it (unless not ``check``); the first problem is a :class:`BadInput`."""
-    rs = build_run(scn, text)
+    rs = build_run(scn, text, folder)
     rep = check_run(rs) if check else CheckReport()
     if not rep.ok:
         raise BadInput(rep.problems[0])
@@ -151,6 +151,7 @@ def run(
     overwrite: bool = False,
     check: bool = True,
     view3d: bool = False,
+    folder: str | Path | None = None,
 ) -> RunOutcome:
     """Run ``scenario`` (a :class:`Scenario`, a built-in name or a TOML path) into ``out``.
 
@@ -166,15 +167,18 @@ def run(
     ``check=False`` skips the feasibility check (for a caller that checked the same
     set-up already, e.g. ``compare`` on its second engine). ``view3d``: also write
     ``view3d.html``, the offline playable 3-D view (:mod:`coopmanip.viz.view3d`).
+    ``folder``: where a user's law (``controller.factory``) is looked up first (default: the
+    scenario file's folder when ``scenario`` is a path).
     """
     if isinstance(scenario, str):
+        folder = scenario_folder(scenario) if folder is None else folder
         scenario, text = load_scenario(scenario)
     scn = with_duration(scenario, duration)
     out = Path(out)
     staging = prepare_output(out, overwrite=overwrite)
     _log_stale_staging(staging.stale, overwrite)
     try:
-        checked = _build_and_check(scn, text, check)
+        checked = _build_and_check(scn, text, check, Path(folder) if folder is not None else None)
         res = _simulate(scn, checked.setup, text, progress)
         res.save(staging.path / "results.h5")
         metrics = _write_metrics(staging.path, res, scn, checked.report)

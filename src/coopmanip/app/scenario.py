@@ -46,6 +46,7 @@ __all__ = [
     "parse_scenario",
     "builtin_scenarios",
     "scenario_text",
+    "scenario_folder",
 ]
 
 
@@ -89,6 +90,14 @@ def builtin_scenarios() -> list[str]:
     """Names of the scenarios shipped with the package."""
     root = resources.files(_BUILTIN)
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def scenario_folder(name_or_path: str) -> Path | None:
+    """The folder of a scenario file (where a user's law, ``controller.factory``, is looked up
+    first), ``None`` for a built-in scenario."""
+    if name_or_path in builtin_scenarios():
+        return None
+    return Path(name_or_path).resolve().parent
 
 
 def scenario_text(name_or_path: str) -> tuple[str, str]:

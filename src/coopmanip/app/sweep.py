@@ -228,14 +228,20 @@ def variant_text(base_text: str, values: dict[str, Any], duration: float | None)
 
 
 def run_one(
-    base_text: str, run: SweepRun, duration: float | None, keep: str | None = None, margin: bool = False
+    base_text: str,
+    run: SweepRun,
+    duration: float | None,
+    keep: str | None = None,
+    margin: bool = False,
+    law_folder: str | None = None,
 ) -> dict:
     """One run of the sweep, reduced to its row (never raises for a bad variant or a failed run).
 
     ``margin``: also the PPC's sampled-data estimate along the desired trajectory
     (:func:`~coopmanip.app.sampled_data.sampled_data_estimate`, as ``coopmanip check``):
     ``sampled_margin_max`` (the largest ``T lambda_max(M~^-1 K)``, unstable from 2) and
-    ``sampled_min_rate_hz``; None for other controllers."""
+    ``sampled_min_rate_hz``; None for other controllers. ``law_folder``: the base scenario's (where a
+    user's law is looked up first)."""
     from pydantic import ValidationError
 
     from ..sim.runner import simulate
@@ -247,7 +253,7 @@ def run_one(
     t0 = time.perf_counter()
     try:
         scn = Scenario.model_validate_json(variant_text(base_text, run.values, duration), strict=True)
-        rs = build_run(scn, base_text)
+        rs = build_run(scn, base_text, law_folder)
         if margin:
             from .sampled_data import sampled_data_estimate
 
@@ -341,11 +347,16 @@ def load_sweep(path: str | os.PathLike) -> tuple[SweepSpec, str]:
         spec = SweepSpec.model_validate_json(json.dumps(data), strict=True)
     except ValidationError as e:
         raise InputError(f"sweep file {path}: {validation_problems(e)[0]}") from None
+    _, text = load_scenario(base_scenario(spec, p))
+    return spec, text
+
+
+def base_scenario(spec: SweepSpec, path: str | os.PathLike) -> str:
+    """The sweep's base scenario: a built-in name, or its file relative to the sweep file ``path``."""
     base = spec.scenario
     if base.endswith(".toml") and not Path(base).is_absolute():
-        base = str(p.parent / base)
-    _, text = load_scenario(base)
-    return spec, text
+        base = str(Path(path).parent / base)
+    return base
 
 
 def sweep(
@@ -357,8 +368,10 @@ def sweep(
     scheduler: str | None = None,
     keep_results: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    law_folder: str | None = None,
 ) -> list[dict]:
     """Run every planned run not yet in ``out`` on Dask; returns the rows written now.
+    ``law_folder``: the base scenario's (where a user's law is looked up first; the workers read it).
 
     ``progress(done, total)`` after each row. A run's own failure is its row; an
     interrupt (Ctrl-C) ends the sweep with every finished row kept.
@@ -382,7 +395,9 @@ def sweep(
     if not todo:
         return written
     with dask_client(workers, scheduler) as client:
-        futures = [client.submit(run_one, base_text, r, spec.duration, keep, pure=False) for r in todo]
+        futures = [
+            client.submit(run_one, base_text, r, spec.duration, keep, False, law_folder, pure=False) for r in todo
+        ]
         for fut in as_completed(futures):
             row = fut.result()
             write_row(folder, row)

@@ -306,6 +306,7 @@ class _Runs:
     kept: dict[int, dict]
     total: int
     progress: Callable[[int, int], None] | None
+    law_folder: str | None = None  # the scenario's (a user's law is looked up there first)
     done: int = 0
     reused: int = 0
 
@@ -335,7 +336,9 @@ class _Runs:
                     got[b][u] = old
                     self._count(True)
                     continue
-                fut = self.client.submit(run_one, self.base_text, run, duration, None, st.sampled_margin, pure=False)
+                fut = self.client.submit(
+                    run_one, self.base_text, run, duration, None, st.sampled_margin, self.law_folder, pure=False
+                )
                 futures[fut] = (b, u, trial)
         for fut in as_completed(list(futures)):
             b, u, trial = futures[fut]
@@ -411,9 +414,11 @@ def tune(
     scheduler: str | None = None,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
+    law_folder: str | None = None,
 ) -> TuneResult:
     """Search the gains (module docstring); run rows go to ``evidence/runs.parquet`` as they
-    complete. The runs go to ``client`` (a ``distributed.Client``) when given, else to a client
+    complete (``law_folder``: the scenario's, where a user's law is looked up first). The runs go
+    to ``client`` (a ``distributed.Client``) when given, else to a client
     of :func:`~coopmanip.app.sweep.dask_client`. ``progress(done, total)`` after each run.
     Returns the :class:`TuneResult` (written by the caller: :func:`write_evidence`)."""
     import pandas as pd
@@ -427,7 +432,7 @@ def tune(
     U = len(settings.uncertainty)
     total = settings.trials * U + (U if settings.verify_duration else 0)
     with dask_client(workers, scheduler, client) as c:
-        runs = _Runs(c, base_text, settings, folder, kept, total, progress)
+        runs = _Runs(c, base_text, settings, folder, kept, total, progress, law_folder)
         trial_rows, scores, params = _search(settings, runs)
         trials = pd.DataFrame(trial_rows)
         feasible = trials[trials["feasible"]]
@@ -641,6 +646,7 @@ def tune_scenario(
     overwrite: bool = False,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
+    law_folder: str | None = None,
 ) -> TuneOutcome:
     """Tune into the evidence folder (:func:`evidence_dir`) and, when a candidate was feasible,
     write the tuned scenario ``out`` (atomically; refused if it exists, unless ``overwrite``).
@@ -663,7 +669,16 @@ def tune_scenario(
     _prepare_evidence(ev, out, settings_json, overwrite)
     with atomic_write(ev / "settings.json") as tmp:
         tmp.write_text(settings_json)
-    result = tune(settings, text, ev, workers=workers, scheduler=scheduler, client=client, progress=progress)
+    result = tune(
+        settings,
+        text,
+        ev,
+        workers=workers,
+        scheduler=scheduler,
+        client=client,
+        progress=progress,
+        law_folder=law_folder,
+    )
     tuned = None
     if result.best is not None:
         name = scenario.name if scenario.name.endswith("-tuned") else f"{scenario.name}-tuned"

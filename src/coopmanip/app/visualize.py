@@ -127,7 +127,7 @@ def export_mjcf(scn: Scenario, text: str, out: str | os.PathLike, overwrite: boo
                 raise BadInput(f"-o {out}: {p} already exists; choose another name or pass --overwrite")
     if not out.parent.is_dir():
         raise BadInput(f"-o {out}: folder {out.parent} does not exist; create it first")
-    setup = build_run(scn, text)
+    setup = build_run(scn, text, controllers=False)
     scene = scene_of(setup, visual=True)
     spec = scene.spec
     assert spec is not None
@@ -209,7 +209,7 @@ def animate_result(
     if not res.scenario:
         raise BadInput(f"{results}: the file holds no scenario text; run the scenario again with coopmanip run")
     scn = parse_scenario(res.scenario, f"{results} (scenario)")
-    setup = build_run(scn, res.scenario)
+    setup = build_run(scn, res.scenario, controllers=False)
     if len(res.agents) != setup.plant.n_agents:
         raise BadInput(f"{results}: {len(res.agents)} agents logged but the scenario has {setup.plant.n_agents}")
     # Rendering needs the geometry only: joint friction MuJoCo cannot model (Coulomb, stick-slip)

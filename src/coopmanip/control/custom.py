@@ -73,7 +73,9 @@ def _module_beside(name: str, folder: Path):
             return importlib.import_module(name)
         finally:
             sys.path.remove(str(folder))
-    key = f"coopmanip_user_law_{abs(hash(str(path)))}_{top}"
+    key = f"coopmanip_user_law_{abs(hash(str(path.resolve())))}_{top}"
+    if key in sys.modules:  # one module for every agent of a run (and every run of this process)
+        return sys.modules[key]
     spec = importlib.util.spec_from_file_location(key, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -148,6 +150,14 @@ class GuardedLaw:
             f = getattr(inner, name, None)
             if callable(f):
                 setattr(self, name, self._guard_method(f, name))
+        if callable(getattr(inner, "rate", None)):
+            guarded_rate = self.rate  # type: ignore[has-type]
+
+            def rate(t, q, dq, x):
+                out, dx = guarded_rate(t, q, dq, x)
+                return self.checked(t, out), dx
+
+            self.rate = rate
 
     @property
     def ctx(self):

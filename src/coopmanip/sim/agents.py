@@ -9,6 +9,7 @@ commands zero torque from its failure on.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,8 @@ from ..control.base import (
     law_state,
     set_law_state,
 )
+from ..control.laws import schema_of
+from ..control.schema import FUNNEL_OUTPUTS
 from ..io.results import Event
 from ..models.arm import SingularConfigurationError
 from .config import AgentFailure, SimulationConfig
@@ -76,7 +79,8 @@ class AgentBank:
         self.tau_cmd = [np.zeros(a.nv) for a in self.plant.arms]
         self.tau_applied = [np.zeros(a.nv) for a in self.plant.arms]
         self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
-        self.stats = [ControlStats(a.nv) for a in self.plant.arms]
+        self.stats = [ControlStats(a.nv, law=law_attrs(c)) for a, c in zip(self.plant.arms, self.agents)]
+        self._declared = [_declared_outputs(c) for c in self.agents]
 
     def failures_due(self, t: float) -> list[AgentFailure]:
         """Failures whose time has come at ``t`` (s); their agents command zero torque from now on."""
@@ -166,10 +170,34 @@ class AgentBank:
         """Saturate agent ``i``'s command and apply it; ``record``: log its internals and statistics."""
         tc = np.asarray(out.tau, dtype=float)
         if record:
+            declared = self._declared[i]
+            if declared is not None:  # a built-in law logs what it declares, in order (once per agent)
+                names = list(out.internals)
+                if [n for n in declared if n in out.internals] != names:
+                    raise RuntimeError(f"agent {i}: the law logs {names}, its declaration has {declared}")
+                self._declared[i] = None
             self.internals[i] = dict(out.internals)
             self.stats[i].record(tc, self.limits[i], self.internals[i])
         self.tau_cmd[i] = tc
         self.tau_applied[i] = np.clip(tc, -self.limits[i], self.limits[i]) if self.config.saturate else tc
+
+
+def law_attrs(controller) -> dict:
+    """What a result records of an agent's law: ``controller_law`` (its kind, or ``custom``) and,
+    for a declared law, ``controller_outputs`` (JSON: output name -> [size, unit, meaning])."""
+    schema = schema_of(controller)
+    if schema is None:
+        factory = getattr(controller, "factory", None)
+        return {"controller_law": "custom" if factory else type(controller).__name__} | (
+            {"controller_factory": str(factory)} if factory else {}
+        )
+    outputs = {b.name: [str(b.size), b.unit, b.doc] for b in schema.outputs}
+    return {"controller_law": schema.kind, "controller_outputs": json.dumps(outputs)}
+
+
+def _declared_outputs(controller) -> list[str] | None:
+    schema = schema_of(controller)
+    return [b.name for b in schema.outputs] if schema is not None else None
 
 
 def _keep_max(current: float, internals: dict, e: str, rho: str) -> float:
@@ -191,7 +219,7 @@ class ControlStats:
     (NaN for laws without funnels); ``clipped_calls``: calls at which a PPC law with
     ``on_funnel_exit = "clip"`` clipped a ratio ``xi`` (its internals ``xi_clipped``).
     The call that stops a run (a funnel left, a non-finite command) is not counted:
-    its value is the stop event's.
+    its value is the stop event's. ``law``: what the result records of the law (:func:`law_attrs`).
     """
 
     nv: int
@@ -201,6 +229,7 @@ class ControlStats:
     funnel_ratio_max: float = float("nan")
     velocity_funnel_ratio_max: float = float("nan")
     clipped_calls: int = 0
+    law: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.tau_cmd_peak.size == 0:
@@ -211,8 +240,9 @@ class ControlStats:
         self.calls += 1
         np.maximum(self.tau_cmd_peak, a, out=self.tau_cmd_peak)
         self.saturated += int(np.count_nonzero(a > limit))
-        self.funnel_ratio_max = _keep_max(self.funnel_ratio_max, internals, "e_s", "rho_s")
-        self.velocity_funnel_ratio_max = _keep_max(self.velocity_funnel_ratio_max, internals, "e_v", "rho_v")
+        (e_s, rho_s), (e_v, rho_v) = FUNNEL_OUTPUTS
+        self.funnel_ratio_max = _keep_max(self.funnel_ratio_max, internals, e_s, rho_s)
+        self.velocity_funnel_ratio_max = _keep_max(self.velocity_funnel_ratio_max, internals, e_v, rho_v)
         if "xi_clipped" in internals and np.any(internals["xi_clipped"] > 0):
             self.clipped_calls += 1
 
@@ -225,7 +255,7 @@ class ControlStats:
             "control_funnel_ratio_max": float(self.funnel_ratio_max),
             "control_velocity_funnel_ratio_max": float(self.velocity_funnel_ratio_max),
             "control_clipped_calls": int(self.clipped_calls),
-        }
+        } | self.law
 
 
 def make_forcing(plant: PlantModel, bank: AgentBank, disturbances: Sequence[Disturbance]) -> Forcing:

@@ -34,7 +34,7 @@ import numpy as np
 from ...io.results import AgentRecord, Event, SimulationResult
 from ...models.grasp import LoadDistribution, distribution_matrix
 from ...models.trajectory import sample_grid
-from ..agents import ControlStats, torque_limits
+from ..agents import ControlStats, law_attrs, torque_limits
 from ..config import AgentFailure, SimulationConfig
 from ..events import log_event
 from ..recorder import agent_attrs, run_attrs
@@ -231,17 +231,17 @@ def simulate_compiled(
     wall = _time.perf_counter() - wall0
     if progress is not None and status is None:
         progress(1.0)
-    return _result(plant, loop, config, trajectory, scenario, wall, limits, status)
+    return _result(plant, loop, config, trajectory, scenario, wall, limits, controllers, status)
 
 
 def _event(e) -> Event:
     return Event(e.time, e.kind, e.message, e.agent, e.value, e.quantity)
 
 
-def _stats(plant, L) -> list[ControlStats]:
+def _stats(plant, L, controllers) -> list[ControlStats]:
     """Each agent's statistics over every control call, as the Python loop's AgentBank keeps them."""
     out = []
-    for arm, a in zip(plant.arms, L["agents"]):
+    for arm, a, ctrl in zip(plant.arms, L["agents"], controllers):
         c = a["control_stats"]
         out.append(
             ControlStats(
@@ -251,6 +251,7 @@ def _stats(plant, L) -> list[ControlStats]:
                 int(c["saturated"]),
                 float(c["funnel_ratio_max"]),
                 float(c["velocity_funnel_ratio_max"]),
+                law=law_attrs(ctrl),
             )
         )
     return out
@@ -278,7 +279,15 @@ def _in_time_order(L: dict) -> dict:
 
 
 def _result(
-    plant, loop, config: SimulationConfig, trajectory, scenario: str, wall: float, limits, status: str | None = None
+    plant,
+    loop,
+    config: SimulationConfig,
+    trajectory,
+    scenario: str,
+    wall: float,
+    limits,
+    controllers,
+    status: str | None = None,
 ) -> SimulationResult:
     """The :class:`SimulationResult` of :meth:`Recorder.finish` from the loop's logs (``status``
     replaces the loop's own, e.g. ``"interrupted"``)."""
@@ -293,7 +302,7 @@ def _result(
         AgentRecord(
             a["q"], a["dq"], a["tau_cmd"], a["tau"], a["wrench"], a["controller"], agent_attrs(plant, i, lim, stats)
         )
-        for i, (a, lim, stats) in enumerate(zip(L["agents"], limits, _stats(plant, L)))
+        for i, (a, lim, stats) in enumerate(zip(L["agents"], limits, _stats(plant, L, controllers)))
     ]
     attrs = run_attrs(plant, config, wall, "pinocchio", "compiled")
     if config.control == "continuous":
