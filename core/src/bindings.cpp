@@ -236,7 +236,10 @@ NB_MODULE(_core, m)
     .def_prop_ro("active", [](const PlantData & d) { return std::vector<bool>(d.active); })
     .def_prop_ro(
       "prox_iter", [](const PlantData & d) { return d.prox.iter; },
-      "Proximal iterations of the last constraintDynamics call.");
+      "Proximal iterations of the last constraintDynamics call.")
+    .def_ro("blockwise_solves", &PlantData::blockwise_solves, "Block-wise chain solves so far.")
+    .def_ro("blockwise_fallbacks", &PlantData::blockwise_fallbacks,
+            "Block-wise solves that fell back to constraintDynamics (an arm's block not positive definite).");
 
   nb::class_<PlantAcceleration>(m, "PlantAcceleration")
     .def_ro("a", &PlantAcceleration::a)

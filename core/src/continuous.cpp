@@ -222,6 +222,7 @@ namespace coopmanip
           commitStop(d);
           break;
         }
+        solverFallback(d, d.t);
         if (d.t == t1 && t1 != t_fail)
           d.t = t_grid;  // exactly on the grid
         if (!(d.q.allFinite() && d.v.allFinite()))

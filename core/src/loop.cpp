@@ -403,6 +403,18 @@ namespace coopmanip
       }
     }
 
+    void solverFallback(LoopData & d, double t)
+    {
+      if (d.plant_data.blockwise_fallbacks > 0 && !d.fell_back)
+      {
+        d.fell_back = true;
+        addEvent(d, t, "solver_fallback",
+                 format("the block-wise chain solve fell back to Pinocchio's constraintDynamics at t = %.4f s (an "
+                        "arm's block is not positive definite: a singular arm)",
+                        t));
+      }
+    }
+
     /// Recorder.keep: the unlogged step at t into the ring (copies into preallocated entries).
     void keepTail(LoopData & d, double t)
     {
@@ -686,6 +698,7 @@ namespace coopmanip
         nonFinite(d, t + s.dt, e.what());
         break;
       }
+      solverFallback(d, t);
       if (m.logged(k))
       {
         checkDrift(m, d, t, record(m, d, t));

@@ -147,7 +147,11 @@ NB_MODULE(_loop, m)
     .def_ro("steps_rejected", &LoopData::steps_rejected, "Continuous-time control: rejected steps.")
     .def_ro("evaluations", &LoopData::evaluations, "Continuous-time control: right-hand-side evaluations.")
     .def_ro("h_min", &LoopData::h_min, "Continuous-time control: smallest accepted step (s).")
-    .def_ro("h_max", &LoopData::h_max, "Continuous-time control: largest accepted step (s).");
+    .def_ro("h_max", &LoopData::h_max, "Continuous-time control: largest accepted step (s).")
+    .def_prop_ro("blockwise_solves", [](const LoopData & d) { return d.plant_data.blockwise_solves; },
+                 "Block-wise chain solves so far.")
+    .def_prop_ro("blockwise_fallbacks", [](const LoopData & d) { return d.plant_data.blockwise_fallbacks; },
+                 "Block-wise chain solves that fell back to constraintDynamics.");
 
   m.def("run", &coopmanip::run, "model"_a, "data"_a, "n_steps"_a, nb::call_guard<nb::gil_scoped_release>(),
         "Advance at most n_steps integration steps (the GIL released); True when the run has ended.");

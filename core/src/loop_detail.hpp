@@ -25,6 +25,9 @@ namespace coopmanip
     /// EventLog.residual: the first residual above the drift tolerance is an event.
     void checkDrift(const LoopModel & m, LoopData & d, double t, double res);
 
+    /// EventLog.solver_fallback: the first block-wise solve that fell back is an event.
+    void solverFallback(LoopData & d, double t);
+
     /// Size of agent i's continuous law state (AdaptiveController.law_state; 0 for static laws).
     Eigen::Index lawStateSize(const LoopModel & m, LoopData & d, int i);
     /// Agent i's law state into x[0 .. size).

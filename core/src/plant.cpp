@@ -255,9 +255,14 @@ namespace coopmanip
         t.segment<6>(plant.object_v).setZero();
       // The block-wise solve falls back to Pinocchio's KKT factorization where an arm's
       // block is not positive definite (a singular arm), which constraintDynamics
-      // handles as well as it can.
-      if (plant.blockwise && blockwiseDynamics(plant, data, q, v, t))
-        return R;
+      // handles as well as it can; counted, so that it is never silent.
+      if (plant.blockwise)
+      {
+        ++data.blockwise_solves;
+        if (blockwiseDynamics(plant, data, q, v, t))
+          return R;
+        ++data.blockwise_fallbacks;
+      }
       pinocchio::constraintDynamics(
         plant.model, data.pin_data, q, v, t, data.active_models, data.active_datas, data.prox);
       return R;

@@ -116,3 +116,24 @@ def test_ppc_claims_of_a_run_without_funnel_ratios_say_so_and_do_not_hold():
     assert funnels.holds is False and "pose n/a, velocity 0.5 " in funnels.measured
     exp = _experiment_ppc_claim(m)
     assert exp.holds is False and "pose n/a" in exp.measured
+
+
+def test_the_internal_forces_criterion_is_not_circular(rng):
+    """The claim's criterion, G_M^+ = W G (G^T W G)^-1: the paper's Erhart-Hirche distribution meets
+    it to round-off for random grasps and orientations, while Moore-Penrose, another right inverse
+    of G^T (so (I - G_M^+ G^T) G_M^+ = 0 too), misses it by O(1) when the weights differ."""
+    from coopmanip.app.claims import _weighted_pseudo_inverse
+    from coopmanip.conventions import matrix_from_rpy
+    from coopmanip.models.grasp import LoadDistribution, distribution_matrix, grasp_matrix
+
+    P = rng.normal(scale=0.2, size=(4, 3))
+    P -= P.mean(0)  # the centroid condition with m* = 1
+    for _ in range(5):
+        R = matrix_from_rpy(rng.uniform(-3, 3, 3))
+        G = grasp_matrix([R @ p for p in P])
+        eh = LoadDistribution.create([1.0] * 4, [0.6, 0.4, 0.75, 0.25], list(P), "erhart_hirche")
+        mp = LoadDistribution.create([1.0] * 4, [0.6, 0.4, 0.75, 0.25], list(P), "moore_penrose")
+        ref = _weighted_pseudo_inverse(eh, R, G)
+        assert np.abs(G.T @ distribution_matrix(mp, R, list(P)) - np.eye(6)).max() < 1e-12  # a right inverse
+        assert np.abs(distribution_matrix(eh, R, list(P)) - ref).max() / np.abs(ref).max() < 1e-12
+        assert np.abs(distribution_matrix(mp, R, list(P)) - ref).max() / np.abs(ref).max() > 1e-2

@@ -43,6 +43,23 @@ def rel(a, b):
     return np.linalg.norm(a - b) / max(1.0, np.linalg.norm(b))
 
 
+class ran_blockwise:
+    """Asserts that the block-wise solver itself solved every call in the block (``n`` calls):
+    the solve falls back to constraintDynamics where an arm's block is not positive definite,
+    which would make the comparison one of constraintDynamics with itself."""
+
+    def __init__(self, data, n):
+        self.data, self.n = data, n
+
+    def __enter__(self):
+        self.solves, self.fallbacks = self.data.blockwise_solves, self.data.blockwise_fallbacks
+
+    def __exit__(self, *exc):
+        if exc[0] is None:
+            assert self.data.blockwise_solves - self.solves == self.n
+            assert self.data.blockwise_fallbacks == self.fallbacks, "the block-wise solve fell back"
+
+
 def plants(layout, truth=None):
     truths = [truth] * len(layout.arms) if truth is not None else None
     p = build_plant(layout.arms, layout.grasps, layout.obj, truths)
@@ -80,12 +97,25 @@ def test_blockwise_is_chosen_for_spatial_chains_only(ur5_chain):
 def test_dynamics_agree_at_random_states(rng, ur5_chain):
     plant, db, dc, q0 = ur5_chain
     worst = 0.0
-    for _ in range(N_STATES):
-        q, v, tau, w = random_state(rng, plant, q0)
-        a = forward_dynamics(plant, db, q, v, tau, w)
-        b = forward_dynamics(plant, dc, q, v, tau, w)
-        worst = max(worst, rel(a.a, b.a), rel(a.wrench_O, b.wrench_O), rel(a.wrench_E, b.wrench_E))
+    with ran_blockwise(db, N_STATES):
+        for _ in range(N_STATES):
+            q, v, tau, w = random_state(rng, plant, q0)
+            a = forward_dynamics(plant, db, q, v, tau, w)
+            b = forward_dynamics(plant, dc, q, v, tau, w)
+            worst = max(worst, rel(a.a, b.a), rel(a.wrench_O, b.wrench_O), rel(a.wrench_E, b.wrench_E))
     assert worst <= REL, worst
+    assert dc.blockwise_solves == 0  # constraintDynamics' data never solves block-wise
+
+
+def test_a_fallback_is_counted(ur5_chain):
+    """At an arm's kinematic singularity (wrist joint 5 at 0: two axes aligned, the weld Jacobian
+    loses rank) the block is not positive definite: the solve falls back, and it is counted."""
+    plant, db, _, q0 = ur5_chain
+    q = q0.copy()
+    q[plant.q_slices[0]] = [0.0, -1.0, 1.5, -0.5, 0.0, 0.0]
+    before = db.blockwise_fallbacks
+    forward_dynamics(plant, db, q, np.zeros(plant.model.nv), np.zeros(plant.model.nv))
+    assert db.blockwise_fallbacks == before + 1
 
 
 def test_released_grasps(rng, ur5_chain):
@@ -95,12 +125,13 @@ def test_released_grasps(rng, ur5_chain):
         set_active_grasps(plant, db, active)
         set_active_grasps(plant, dc, active)
         try:
-            for _ in range(20):
-                q, v, tau, w = random_state(rng, plant, q0)
-                a = forward_dynamics(plant, db, q, v, tau, w)
-                b = forward_dynamics(plant, dc, q, v, tau, w)
-                assert rel(a.a, b.a) <= REL and rel(a.wrench_O, b.wrench_O) <= REL
-                assert not np.any(a.wrench_O[~np.array(active)])
+            with ran_blockwise(db, 20):
+                for _ in range(20):
+                    q, v, tau, w = random_state(rng, plant, q0)
+                    a = forward_dynamics(plant, db, q, v, tau, w)
+                    b = forward_dynamics(plant, dc, q, v, tau, w)
+                    assert rel(a.a, b.a) <= REL and rel(a.wrench_O, b.wrench_O) <= REL
+                    assert not np.any(a.wrench_O[~np.array(active)])
         finally:
             set_active_grasps(plant, db, [True] * 4)
             set_active_grasps(plant, dc, [True] * 4)
@@ -114,7 +145,8 @@ def test_redundant_arms(rng):
     q0 = np.concatenate([a.home() for a in L.arms] + [pin.SE3ToXYZQUAT(L.X_WO)])
     for _ in range(50):
         q, v, tau, w = random_state(rng, plant, q0, spread=0.3)
-        a = forward_dynamics(plant, db, q, v, tau, w)
+        with ran_blockwise(db, 1):
+            a = forward_dynamics(plant, db, q, v, tau, w)
         b = forward_dynamics(plant, dc, q, v, tau, w)
         # Random Panda configurations are less well conditioned than a layout's: scale the
         # bound by the condition number of J_c J_c^T (91-273 here; measured
@@ -128,11 +160,12 @@ def test_many_arms(rng):
     L = ring_of_arms(8)
     plant, db, dc = plants(L)
     q0, _ = consistent_state(plant, L.X_WO)
-    for _ in range(20):
-        q, v, tau, w = random_state(rng, plant, q0)
-        a = forward_dynamics(plant, db, q, v, tau, w)
-        b = forward_dynamics(plant, dc, q, v, tau, w)
-        assert rel(a.a, b.a) <= REL and rel(a.wrench_O, b.wrench_O) <= REL
+    with ran_blockwise(db, 20):
+        for _ in range(20):
+            q, v, tau, w = random_state(rng, plant, q0)
+            a = forward_dynamics(plant, db, q, v, tau, w)
+            b = forward_dynamics(plant, dc, q, v, tau, w)
+            assert rel(a.a, b.a) <= REL and rel(a.wrench_O, b.wrench_O) <= REL
 
 
 def test_projections_agree(rng, ur5_chain):

@@ -202,6 +202,7 @@ namespace coopmanip
     LoopLogs logs;
     std::vector<LoopEvent> events;
     bool drifting = false;
+    bool fell_back = false;            ///< a solver_fallback event was recorded
     /// Per agent: [(name, size)] of its law's outputs after tau (the Python
     /// ControlOutput.internals, in the order of coopmanip_core._laws.output_layout).
     std::vector<std::vector<std::pair<std::string, int>>> output_layouts;

@@ -134,6 +134,10 @@ namespace coopmanip
 
     PlantAcceleration acc;  ///< forwardDynamics
 
+    /// Block-wise chain solves so far, and how many fell back to constraintDynamics (an arm's
+    /// block not positive definite: a singular arm); the loop reports the first.
+    long blockwise_solves = 0, blockwise_fallbacks = 0;
+
     // Step results (integrate.hpp: step).
     VectorXd q_next, v_next;
 

@@ -32,6 +32,7 @@ __all__ = [
     "SIM_EARLIER",
     "EXP_ADAPTIVE",
     "EXP_PPC",
+    "SIM_IMPEDANCE",
 ]
 
 SIM_ADAPTIVE, SIM_PPC, SIM_EARLIER = "paper-sim-adaptive", "paper-sim-ppc", "paper-sim-ppc-earlier"
@@ -40,6 +41,8 @@ SIM_PPC_1KHZ = "paper-sim-ppc-1khz"
 #: The PPC claims' suffix for their rows under sampled control at 1 kHz.
 SAMPLED_1KHZ = " (simulation, sampled at 1 kHz)"
 EXP_ADAPTIVE, EXP_PPC = "paper-exp-adaptive", "paper-exp-ppc"
+#: The decentralized impedance baseline on the adaptive case's task (not in the paper).
+SIM_IMPEDANCE = "paper-sim-impedance"
 #: The control-rate study's figure (coopmanip.app.rate_study, coopmanip.viz.rate_study).
 RATE_STUDY_FIGURE = "rate_study_exit_vs_rate.png"
 
@@ -92,6 +95,10 @@ _CLAIM_FIGURES: dict[str, tuple[str, ...]] = {
         f"{EXP_ADAPTIVE}_torques.png",
     ),
     "The load distribution creates no internal forces": (f"{SIM_PPC}_internal_wrench.png",),
+    "Adaptive beats a decentralized impedance baseline on the same task (not in the paper)": (
+        f"{SIM_ADAPTIVE}_errors.png",
+        f"{SIM_IMPEDANCE}_pose.png",
+    ),
 }
 
 #: Claim -> the scenarios whose runs it was checked on (their control model goes into the table).
@@ -109,6 +116,10 @@ _CLAIM_SCENARIOS: dict[str, tuple[str, ...]] = {
     "Experiment (PPC): errors inside the funnels, torques within the motor limits": (EXP_PPC,),
     "Experiment (adaptive): errors converge, torques within the motor limits": (EXP_ADAPTIVE,),
     "The load distribution creates no internal forces": (SIM_PPC,),
+    "Adaptive beats a decentralized impedance baseline on the same task (not in the paper)": (
+        SIM_ADAPTIVE,
+        SIM_IMPEDANCE,
+    ),
 }
 
 
@@ -173,12 +184,25 @@ def _grasp_offsets(res: SimulationResult) -> list[np.ndarray]:
     ]
 
 
+def _weighted_pseudo_inverse(dist, R: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """``W G (G^T W G)^-1`` with ``W = blkdiag(m*_i I3, R J*_i R^T)``: the distribution that minimizes
+    the weighted grasp wrenches ``u^T W^-1 u`` among those with ``G^T u = f``, hence has no internal
+    part (the Erhart-Hirche distribution's defining property, computed independently of it)."""
+    N = len(dist.m_star)
+    W = np.zeros((6 * N, 6 * N))
+    for i, (m, J) in enumerate(zip(dist.m_star, dist.J_star)):
+        W[6 * i : 6 * i + 3, 6 * i : 6 * i + 3] = m * np.eye(3)
+        W[6 * i + 3 : 6 * i + 6, 6 * i + 3 : 6 * i + 6] = R @ J @ R.T
+    return W @ G @ np.linalg.inv(G.T @ W @ G)
+
+
 def _commanded_internal(res: SimulationResult, dist) -> tuple[float, float]:
-    """Internal parts along the run: of the distribution itself, ``|(I - G_M^+ G^T) J_M| / |J_M|``
-    (the claim: zero up to round-off), and of the stacked task-space commands,
-    ``|(I - G_M^+ G^T) u| / |u|``, which each agent computes from its own estimate of the
-    object's state (they differ at round-off level, amplified by the PPC's transformation
-    near a funnel's edge)."""
+    """Along the run: how far the distribution ``G_M^+`` is from the weighted pseudo-inverse of
+    ``G^T`` (:func:`_weighted_pseudo_inverse`; relative, the claim: round-off), and the internal part
+    of the stacked task-space commands, ``|(I - G_M^+ G^T) u| / |u|``. The latter is not zero: each
+    agent forms its ``J_Mi`` at its own estimate of the object's orientation, and the estimates,
+    from different kinematic chains, differ at round-off level (amplified by the PPC's
+    transformation near a funnel's edge)."""
     from ..conventions import matrix_from_quat
     from ..models.grasp import distribution_matrix, grasp_matrix, internal_wrench_projector
 
@@ -190,9 +214,10 @@ def _commanded_internal(res: SimulationResult, dist) -> tuple[float, float]:
         R = matrix_from_quat(res.object_quat_wxyz[s])
         G = grasp_matrix([R @ p for p in p_EO_O])
         J_M = distribution_matrix(dist, R, p_EO_O)
+        ref = _weighted_pseudo_inverse(dist, R, G)
         Pi = internal_wrench_projector(G, J_M)
         u = np.concatenate([a.controller["u"][s] for a in res.agents])
-        worst_d = max(worst_d, float(np.abs(Pi @ J_M).max() / np.abs(J_M).max()))
+        worst_d = max(worst_d, float(np.abs(J_M - ref).max() / np.abs(ref).max()))
         worst_u = max(worst_u, float(np.abs(Pi @ u).max() / max(1e-12, np.abs(u).max())))
     return worst_d, worst_u
 
@@ -431,13 +456,38 @@ def _internal_forces_claims(results: dict[str, SimulationResult], metrics: dict[
     return [
         Claim(
             "The load distribution creates no internal forces",
-            f"internal part of the distribution, relative: {cd:.2g}; of the PPC's commands: {cu:.2g} (each "
-            f"agent's own state estimate, equal to round-off); measured grasp wrenches: internal rms "
-            f"{mm['internal_wrench_rms']:.3g} N (the arms' own uncompensated dynamics)",
-            # G^T J_M = I makes (I - G_M^+ G^T) J_M vanish; cond(G) ~ 1 here, so 1e-12 is
-            # ~1e4 ulp of round-off in forming G_M^+ and the product.
+            f"G_M^+ against the weighted pseudo-inverse W G (G^T W G)^-1, relative: {cd:.2g}; internal part "
+            f"of the PPC's commands, relative: {cu:.2g} (each agent's own estimate of the object's "
+            f"orientation: round-off); measured grasp wrenches: internal rms {mm['internal_wrench_rms']:.3g} N "
+            "(the arms' own dynamics, which the laws do not cancel exactly)",
+            # Two computations of one 6N x 6 matrix of O(1) entries (cond(G) ~ 1, W within [0.25, 1]):
+            # 1e-12 is ~1e4 ulp of round-off in the inverses and products.
             cd < 1e-12,
-            "criterion: (I - G_M^+ G^T) J_M = 0 along the run (no common object wrench makes an internal one)",
+            "criterion: G_M^+ = W G (G^T W G)^-1, W = blkdiag(m*_i I3, J*_i), along the run: the distribution "
+            "minimizing the weighted grasp wrenches, which has no internal part (any right inverse of G^T "
+            "would pass (I - G_M^+ G^T) G_M^+ = 0)",
+        )
+    ]
+
+
+def _baseline_claims(metrics: dict[str, dict]) -> list[Claim]:
+    """The paper's adaptive law against the decentralized impedance baseline on the same task."""
+    ma, mi = metrics.get(SIM_ADAPTIVE), metrics.get(SIM_IMPEDANCE)
+    if not (_has_errors(ma) and _has_errors(mi)):
+        return []
+    keys = ("steady_position_error_m", "steady_orientation_error_rad")
+    done = ma["status"] == mi["status"] == "completed" and all(ma[k] is not None and mi[k] is not None for k in keys)
+    better = done and all(ma[k] < mi[k] for k in keys)
+    return [
+        Claim(
+            "Adaptive beats a decentralized impedance baseline on the same task (not in the paper)",
+            f"steady position error adaptive {_g(ma['steady_position_error_m'])} m, impedance "
+            f"{_g(mi['steady_position_error_m'])} m; orientation {_g(ma['steady_orientation_error_rad'])} / "
+            f"{_g(mi['steady_orientation_error_rad'])} rad; worst torque / limit {_g(ma['torque_ratio_max'])} / "
+            f"{_g(mi['torque_ratio_max'])}" + _stop_text(mi),
+            better,
+            "criterion: both runs complete and both steady errors are smaller under the adaptive law; the "
+            "baseline's gains are the stiffest within the torque limits (paper-sim-impedance)",
         )
     ]
 
@@ -451,4 +501,5 @@ def _evaluate(results: dict[str, SimulationResult], metrics: dict[str, dict]) ->
         _pitch_claim(metrics),
         *_experiment_claims(metrics),
         *_internal_forces_claims(results, metrics),
+        *_baseline_claims(metrics),
     ]

@@ -98,6 +98,14 @@ def blockwise_dynamics(plant, layout: BlockwiseLayout, data, q, v, tau):
     active grasp, Pinocchio's ``contact_force`` (``[force; moment]`` in the
     weld frame, on the arm side).
     """
+    try:
+        return _blockwise_dynamics(plant, layout, data, q, v, tau)
+    except np.linalg.LinAlgError:  # a block positive definite to Cholesky but singular to LU: at a singularity
+        return None
+
+
+def _blockwise_dynamics(plant, layout: BlockwiseLayout, data, q, v, tau):
+    """The solve itself (:func:`blockwise_dynamics`)."""
     m, d = plant.model, data.pin_data
     pin.crba(m, d, q, pin.Convention.WORLD)  # M (upper triangle, with armature), oMi, J
     pin.nonLinearEffects(m, d, q, v)  # nle, local v and a_gf (velocity terms minus gravity)

@@ -277,6 +277,7 @@ def simulate_continuous(
             t_fail = bank.pending[0].time if bank.pending else np.inf
             t1 = min(k * dt, t_fail) if t_fail > t + 1e-12 else k * dt
             t, q, v, xs = integ.advance(t, t1, q, v, xs, k0)
+            events.solver_fallback(t, data.blockwise_fallbacks)
             if t == t1 and t1 != t_fail:
                 t = k * dt  # exactly on the grid
             bank.set_law_states(xs)

@@ -157,6 +157,10 @@ class PlantData:
     prox: pin.ProximalSettings = field(default_factory=lambda: pin.ProximalSettings(1e-12, 1e-12, 0.0, 1))
     #: set when the chain is solved block-wise (:mod:`~coopmanip.sim.blockwise`)
     layout: BlockwiseLayout | None = None
+    #: block-wise chain solves so far, and how many of them fell back to constraintDynamics
+    #: (an arm's block not positive definite: a singular arm); the loops report the first
+    blockwise_solves: int = 0
+    blockwise_fallbacks: int = 0
     #: the stick-slip joints' modes over the current step (:func:`begin_step`)
     stick: StickState = field(default_factory=StickState)
 
@@ -367,8 +371,12 @@ def _generalized_force(plant: PlantModel, q, v, tau, object_wrench_W) -> tuple[n
 def _solve(plant: PlantModel, data: PlantData, q, v, t) -> tuple[np.ndarray, list]:
     """The chain's accelerations and grasp multipliers under generalized force ``t``."""
     # The block-wise solve falls back to Pinocchio's KKT factorization where an arm's
-    # block is not positive definite (a singular arm).
-    solved = blockwise_dynamics(plant, data.layout, data, q, v, t) if data.layout is not None else None
+    # block is not positive definite (a singular arm); counted, so that it is never silent.
+    solved = None
+    if data.layout is not None:
+        solved = blockwise_dynamics(plant, data.layout, data, q, v, t)
+        data.blockwise_solves += 1
+        data.blockwise_fallbacks += solved is None
     if solved is None:
         a = pin.constraintDynamics(plant.model, data.pin_data, q, v, t, data._cms, data._cds, data.prox)
         return np.array(a), [cd.contact_force.vector for cd in data._cds]

@@ -216,6 +216,7 @@ class Recorder:
             for i, a in enumerate(self.agents)
         ]
         attrs = run_attrs(self.plant, config, wall_s, engine.name, "python") | engine.versions
+        attrs |= {"blockwise_solves": self.data.blockwise_solves, "blockwise_fallbacks": self.data.blockwise_fallbacks}
         return SimulationResult(
             self.time[:n],
             self.p[:n],

@@ -104,6 +104,7 @@ def simulate(
                 events.non_finite(t + dt, str(e))
                 status = "diverged"
                 break
+            events.solver_fallback(t, data.blockwise_fallbacks)
             if config.logged(k):
                 events.residual(t, rec.record(t, q, v, step, bank))
             else:

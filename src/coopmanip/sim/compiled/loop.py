@@ -305,6 +305,7 @@ def _result(
         for i, (a, lim, stats) in enumerate(zip(L["agents"], limits, _stats(plant, L, controllers)))
     ]
     attrs = run_attrs(plant, config, wall, "pinocchio", "compiled")
+    attrs |= {"blockwise_solves": loop.data.blockwise_solves, "blockwise_fallbacks": loop.data.blockwise_fallbacks}
     if config.control == "continuous":
         attrs |= loop.continuous_stats
     return SimulationResult(
