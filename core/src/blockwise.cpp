@@ -121,6 +121,86 @@ namespace coopmanip
     return true;
   }
 
+  namespace
+  {
+    /// World-frame spatial velocity of joint j, as constraintDynamics' ov.
+    Motion worldVelocity(const pinocchio::Data & d, pinocchio::JointIndex j)
+    {
+      return Motion(d.oMi[j].act(d.v[j]));
+    }
+
+    /// World-frame velocity-product acceleration of joint j, no gravity, as constraintDynamics' oa.
+    Motion worldDrift(const pinocchio::Model & m, const pinocchio::Data & d, pinocchio::JointIndex j)
+    {
+      return Motion(d.oMi[j].act(d.a_gf[j]) + m.gravity);
+    }
+
+    /// Arm i's weld acceleration target w.rhs, term by term as constraintDynamics (LOCAL 6D).
+    void weldTarget(const PlantModel & plant, PlantData & data, std::size_t i, const Motion & ov_O,
+                    const Motion & oa_O)
+    {
+      const pinocchio::Model & m = plant.model;
+      const pinocchio::Data & d = data.pin_data;
+      BlockwiseArm & w = data.blockwise.arms[i];
+      const RigidConstraintModel & cm = plant.constraints[i];
+      const SE3 oMc2 = d.oMi[cm.joint2_id] * cm.joint2_placement;
+      const SE3 c1Mc2 = w.oMc1.actInv(oMc2);
+      const Motion vc1 = w.oMc1.actInv(worldVelocity(d, cm.joint1_id));
+      const Motion vc2_in_1 = c1Mc2.act(oMc2.actInv(ov_O));
+      const Motion v_err = vc1 - vc2_in_1;
+      const Motion drift1 = w.oMc1.actInv(worldDrift(m, d, cm.joint1_id)) + v_err.cross(vc2_in_1);
+      const Motion drift2 = w.oMc1.actInv(oa_O);
+      const auto & bp = cm.m_baumgarte_parameters;
+      w.rhs = (drift2 - drift1).toVector() + bp.Kp * pinocchio::log6(c1Mc2).toVector()
+              - bp.Kd * v_err.toVector();
+    }
+
+    /// Arm i's block: M_i^-1 A^T, D = A M_i^-1 A^T, D^-1 B and D^-1 e, added to the object's
+    /// Schur complement S and its right-hand side s; false when D is not positive definite.
+    bool weldBlock(PlantData & data, std::size_t i)
+    {
+      BlockwiseData & bw = data.blockwise;
+      BlockwiseArm & w = bw.arms[i];
+      w.Minv_At = w.A.transpose();
+      w.M_llt.solveInPlace(w.Minv_At);
+      Matrix6d D;
+      D.noalias() = w.A * w.Minv_At;
+      w.D_llt.compute(D);
+      if (w.D_llt.info() != Eigen::Success)
+        return false;
+      Vector6d e = w.rhs;
+      e.noalias() -= w.A * w.Minv_b;
+      w.Dinv_B = w.D_llt.solve(w.B);
+      w.Dinv_e = w.D_llt.solve(e);
+      bw.S.noalias() += w.B.transpose() * w.Dinv_B;
+      bw.s.noalias() += w.B.transpose() * w.Dinv_e;
+      return true;
+    }
+
+    /// The arms' accelerations and weld forces from the object's acceleration bw.a_O.
+    void backSubstitute(const PlantModel & plant, PlantData & data)
+    {
+      BlockwiseData & bw = data.blockwise;
+      VectorXd & a = data.pin_data.ddq;
+      a.segment<6>(plant.object_v) = bw.a_O;
+      std::size_t k = 0;
+      for (std::size_t i = 0; i < plant.arms.size(); ++i)
+      {
+        BlockwiseArm & w = bw.arms[i];
+        const int vs = plant.v_start[i], n = plant.arms[i].nv();
+        if (!data.active[i])
+        {
+          a.segment(vs, n) = w.Minv_b;
+          continue;
+        }
+        w.f.noalias() = w.Dinv_e - w.Dinv_B * bw.a_O;
+        a.segment(vs, n) = w.Minv_b;
+        a.segment(vs, n).noalias() += w.Minv_At * w.f;
+        data.active_datas[k++].contact_force = pinocchio::Force(w.f);
+      }
+    }
+  } // namespace
+
   bool blockwiseDynamics(
     const PlantModel & plant, PlantData & data, const VectorXd & q, const VectorXd & v,
     const VectorXd & tau)
@@ -136,13 +216,7 @@ namespace coopmanip
     weldJacobians(plant, data);
 
     const int ov = plant.object_v;
-    const pinocchio::JointIndex jo = plant.object_joint;
-    // World-frame spatial velocity and velocity-product acceleration (no gravity) of a
-    // joint, as constraintDynamics' ov and oa.
-    auto o_v = [&](pinocchio::JointIndex j) { return Motion(d.oMi[j].act(d.v[j])); };
-    auto o_a = [&](pinocchio::JointIndex j) { return Motion(d.oMi[j].act(d.a_gf[j]) + m.gravity); };
-    const Motion ov_O = o_v(jo), oa_O = o_a(jo);
-
+    const Motion ov_O = worldVelocity(d, plant.object_joint), oa_O = worldDrift(m, d, plant.object_joint);
     bw.S = d.M.block<6, 6>(ov, ov).selfadjointView<Eigen::Upper>();
     bw.s = tau.segment<6>(ov) - d.nle.segment<6>(ov);
     for (std::size_t i = 0; i < plant.arms.size(); ++i)
@@ -156,55 +230,15 @@ namespace coopmanip
       w.Minv_b = w.M_llt.solve(w.b);
       if (!data.active[i])
         continue;
-      // The weld's acceleration target, term by term as constraintDynamics (LOCAL 6D).
-      const RigidConstraintModel & cm = plant.constraints[i];
-      const SE3 oMc2 = d.oMi[cm.joint2_id] * cm.joint2_placement;
-      const SE3 c1Mc2 = w.oMc1.actInv(oMc2);
-      const Motion vc1 = w.oMc1.actInv(o_v(cm.joint1_id));
-      const Motion vc2_in_1 = c1Mc2.act(oMc2.actInv(ov_O));
-      const Motion v_err = vc1 - vc2_in_1;
-      const Motion drift1 = w.oMc1.actInv(o_a(cm.joint1_id)) + v_err.cross(vc2_in_1);
-      const Motion drift2 = w.oMc1.actInv(oa_O);
-      const auto & bp = cm.m_baumgarte_parameters;
-      w.rhs = (drift2 - drift1).toVector() + bp.Kp * pinocchio::log6(c1Mc2).toVector()
-              - bp.Kd * v_err.toVector();
-
-      w.Minv_At = w.A.transpose();
-      w.M_llt.solveInPlace(w.Minv_At);
-      Matrix6d D;
-      D.noalias() = w.A * w.Minv_At;
-      w.D_llt.compute(D);
-      if (w.D_llt.info() != Eigen::Success)
+      weldTarget(plant, data, i, ov_O, oa_O);
+      if (!weldBlock(data, i))
         return false;
-      Vector6d e = w.rhs;
-      e.noalias() -= w.A * w.Minv_b;
-      w.Dinv_B = w.D_llt.solve(w.B);
-      w.Dinv_e = w.D_llt.solve(e);
-      bw.S.noalias() += w.B.transpose() * w.Dinv_B;
-      bw.s.noalias() += w.B.transpose() * w.Dinv_e;
     }
     bw.S_llt.compute(bw.S);
     if (bw.S_llt.info() != Eigen::Success)
       return false;
     bw.a_O = bw.S_llt.solve(bw.s);
-
-    VectorXd & a = d.ddq;
-    a.segment<6>(ov) = bw.a_O;
-    std::size_t k = 0;
-    for (std::size_t i = 0; i < plant.arms.size(); ++i)
-    {
-      BlockwiseArm & w = bw.arms[i];
-      const int vs = plant.v_start[i], n = plant.arms[i].nv();
-      if (!data.active[i])
-      {
-        a.segment(vs, n) = w.Minv_b;
-        continue;
-      }
-      w.f.noalias() = w.Dinv_e - w.Dinv_B * bw.a_O;
-      a.segment(vs, n) = w.Minv_b;
-      a.segment(vs, n).noalias() += w.Minv_At * w.f;
-      data.active_datas[k++].contact_force = pinocchio::Force(w.f);
-    }
+    backSubstitute(plant, data);
     return true;
   }
 

@@ -331,6 +331,8 @@ namespace coopmanip
       const PlantModel & p = m.plant;
       LoopLogs & L = d.logs;
       const Eigen::Index r = static_cast<Eigen::Index>(L.rows);
+      if (r >= L.time.size())
+        throw std::logic_error("Loop: no log row reserved (call reserveLogs before run)");
       const int oq = p.object_q, N = p.nAgents();
       const VectorXd & q = d.q;
       L.time[r] = t;
@@ -558,6 +560,108 @@ namespace coopmanip
     return k % settings.log_every == 0 || static_cast<double>(k) * settings.dt < settings.log_dense_until;
   }
 
+  namespace
+  {
+    /// One agent's side of the loop, its law's data and output layout (the width of its logged internals).
+    std::unique_ptr<LoopAgent> newAgent(const AgentLaw & law, const ArmModel & arm,
+                                        std::vector<std::pair<std::string, int>> & layout)
+    {
+      std::unique_ptr<LoopAgent> a(new LoopAgent);
+      std::visit(
+        [&](const auto & l) {
+          typedef TraitsOf<decltype(l)> Traits;
+          typename Traits::Data & ld = a->law_data.template emplace<typename Traits::Data>(l);
+          Traits::visitOutputs(ld.out, [&](const char * name, const double *, Eigen::Index n) {
+            layout.emplace_back(name, static_cast<int>(n));
+          });
+        },
+        law);
+      int width = 0;
+      for (const auto & e : layout)
+        width += e.second;
+      a->qm = VectorXd::Zero(arm.nq());
+      a->dqm = VectorXd::Zero(arm.nv());
+      a->prev_q = VectorXd::Zero(arm.nq());
+      a->prev_dq = VectorXd::Zero(arm.nv());
+      a->tau_cmd = VectorXd::Zero(arm.nv());
+      a->tau_cmd_peak = VectorXd::Zero(arm.nv());
+      a->tau = VectorXd::Zero(arm.nv());
+      a->internals = VectorXd::Zero(width);
+      return a;
+    }
+
+    /// The ring of the last kTailPeriods control periods' unlogged steps (Recorder.keep).
+    void newTail(const LoopModel & m, LoopData & d, std::size_t capacity)
+    {
+      const PlantModel & p = m.plant;
+      const int N = p.nAgents();
+      d.tail.resize(capacity);
+      for (LoopTailEntry & e : d.tail)
+      {
+        e.q = VectorXd::Zero(p.model.nq);
+        e.v = VectorXd::Zero(p.model.nv);
+        e.wrench_E = WrenchStack::Zero(N, 6);
+        for (int i = 0; i < N; ++i)
+        {
+          const std::size_t ii = static_cast<std::size_t>(i);
+          e.tau_cmd.push_back(VectorXd::Zero(p.arms[ii].nv()));
+          e.tau.push_back(VectorXd::Zero(p.arms[ii].nv()));
+          e.internals.push_back(VectorXd::Zero(d.agents[ii]->internals.size()));
+        }
+        e.has_internals.assign(static_cast<std::size_t>(N), false);
+      }
+    }
+
+    /// The laws' continuous states (their layout in d.x) and the Dormand-Prince scratch.
+    void newContinuous(const LoopModel & m, LoopData & d)
+    {
+      const PlantModel & p = m.plant;
+      Eigen::Index nx = 0;
+      for (int i = 0; i < p.nAgents(); ++i)
+      {
+        const Eigen::Index n = detail::lawStateSize(m, d, i);
+        d.x_start.push_back(nx);
+        d.x_size.push_back(n);
+        nx += n;
+      }
+      d.x = VectorXd::Zero(nx);
+      if (!m.settings.continuous)
+        return;
+      const Eigen::Index ny = 2 * p.model.nv + nx;
+      d.K = RowMatrixXd::Zero(7, ny);
+      d.y0 = d.y1 = d.ys = d.err = VectorXd::Zero(ny);
+      d.cq = d.q_start = VectorXd::Zero(p.model.nq);
+      d.ys_dq = d.cv = VectorXd::Zero(p.model.nv);
+      d.h = m.settings.dt;
+    }
+
+    /// The logs resized to `rows` (kept rows copied; new rows zero, NaN for the internals).
+    void resizeLogs(LoopLogs & L, Eigen::Index rows)
+    {
+      const Eigen::Index old = L.time.size();
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      auto grow = [&](auto & X, double fill) {
+        X.conservativeResize(rows, X.cols());
+        if (rows > old)
+          X.bottomRows(rows - old).setConstant(fill);
+      };
+      L.time.conservativeResize(rows);
+      L.residual.conservativeResize(rows);
+      if (rows > old)
+      {
+        L.time.tail(rows - old).setZero();
+        L.residual.tail(rows - old).setZero();
+      }
+      for (RowMatrixXd * X : {&L.position, &L.quat_wxyz, &L.twist, &L.internal_wrench})
+        grow(*X, 0.0);
+      for (std::vector<RowMatrixXd> * Xs : {&L.q, &L.dq, &L.tau_cmd, &L.tau, &L.wrench})
+        for (RowMatrixXd & X : *Xs)
+          grow(X, 0.0);
+      for (RowMatrixXd & X : L.internals)
+        grow(X, nan);
+    }
+  } // namespace
+
   LoopData::LoopData(const LoopModel & m, const VectorXd & q0, const VectorXd & v0)
   : q(q0)
   , v(v0)
@@ -571,88 +675,50 @@ namespace coopmanip
         format("Loop: q0 needs %d entries and v0 %d (the plant's nq, nv)", p.model.nq, p.model.nv));
     forcing.tau_held = VectorXd::Zero(p.model.nv);
     active.assign(static_cast<std::size_t>(N), true);
-    const std::size_t tail_cap =
-      m.settings.continuous ? 0 : static_cast<std::size_t>(kTailPeriods) * static_cast<std::size_t>(m.settings.control_every);
-    const Eigen::Index T = static_cast<Eigen::Index>(m.n_logged) + static_cast<Eigen::Index>(tail_cap);
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    logs.time = VectorXd::Zero(T);
-    logs.residual = VectorXd::Zero(T);
-    logs.position = RowMatrixXd::Zero(T, 3);
-    logs.quat_wxyz = RowMatrixXd::Zero(T, 4);
-    logs.twist = RowMatrixXd::Zero(T, 6);
-    logs.internal_wrench = RowMatrixXd::Zero(T, 6 * N);
     for (int i = 0; i < N; ++i)
     {
       const std::size_t ii = static_cast<std::size_t>(i);
-      const ArmModel & arm = p.arms[ii];
-      std::unique_ptr<LoopAgent> a(new LoopAgent);
-      std::visit(
-        [&](const auto & law) {
-          typedef TraitsOf<decltype(law)> Traits;
-          typename Traits::Data & ld = a->law_data.template emplace<typename Traits::Data>(law);
-          std::vector<std::pair<std::string, int>> layout;
-          Traits::visitOutputs(ld.out, [&](const char * name, const double *, Eigen::Index n) {
-            layout.emplace_back(name, static_cast<int>(n));
-          });
-          output_layouts.push_back(std::move(layout));
-        },
-        m.agents[ii]);
-      int width = 0;
-      for (const auto & e : output_layouts.back())
-        width += e.second;
-      a->qm = VectorXd::Zero(arm.nq());
-      a->dqm = VectorXd::Zero(arm.nv());
-      a->prev_q = VectorXd::Zero(arm.nq());
-      a->prev_dq = VectorXd::Zero(arm.nv());
-      a->tau_cmd = VectorXd::Zero(arm.nv());
-      a->tau_cmd_peak = VectorXd::Zero(arm.nv());
-      a->tau = VectorXd::Zero(arm.nv());
-      a->internals = VectorXd::Zero(width);
-      agents.push_back(std::move(a));
-      logs.q.push_back(RowMatrixXd::Zero(T, arm.nq()));
-      logs.dq.push_back(RowMatrixXd::Zero(T, arm.nv()));
-      logs.tau_cmd.push_back(RowMatrixXd::Zero(T, arm.nv()));
-      logs.tau.push_back(RowMatrixXd::Zero(T, arm.nv()));
-      logs.wrench.push_back(RowMatrixXd::Zero(T, 6));
-      logs.internals.push_back(RowMatrixXd::Constant(T, width, nan));
+      output_layouts.emplace_back();
+      agents.push_back(newAgent(m.agents[ii], p.arms[ii], output_layouts.back()));
+      const Eigen::Index w = agents.back()->internals.size();
+      logs.q.push_back(RowMatrixXd(0, p.arms[ii].nq()));
+      logs.dq.push_back(RowMatrixXd(0, p.arms[ii].nv()));
+      logs.tau_cmd.push_back(RowMatrixXd(0, p.arms[ii].nv()));
+      logs.tau.push_back(RowMatrixXd(0, p.arms[ii].nv()));
+      logs.wrench.push_back(RowMatrixXd(0, 6));
+      logs.internals.push_back(RowMatrixXd(0, w));
     }
+    logs.position = RowMatrixXd(0, 3);
+    logs.quat_wxyz = RowMatrixXd(0, 4);
+    logs.twist = RowMatrixXd(0, 6);
+    logs.internal_wrench = RowMatrixXd(0, 6 * N);
     logs.internals_logged.assign(static_cast<std::size_t>(N), false);
     u0 = VectorXd::Zero(6 * N);
     events.reserve(16);
-    tail.resize(tail_cap);
-    for (LoopTailEntry & e : tail)
-    {
-      e.q = VectorXd::Zero(p.model.nq);
-      e.v = VectorXd::Zero(p.model.nv);
-      e.wrench_E = WrenchStack::Zero(N, 6);
-      for (int i = 0; i < N; ++i)
-      {
-        const std::size_t ii = static_cast<std::size_t>(i);
-        e.tau_cmd.push_back(VectorXd::Zero(p.arms[ii].nv()));
-        e.tau.push_back(VectorXd::Zero(p.arms[ii].nv()));
-        e.internals.push_back(VectorXd::Zero(agents[ii]->internals.size()));
-      }
-      e.has_internals.assign(static_cast<std::size_t>(N), false);
-    }
-    Eigen::Index nx = 0;
-    for (int i = 0; i < N; ++i)
-    {
-      const Eigen::Index n = detail::lawStateSize(m, *this, i);
-      x_start.push_back(nx);
-      x_size.push_back(n);
-      nx += n;
-    }
-    x = VectorXd::Zero(nx);
-    if (m.settings.continuous)
-    {
-      const Eigen::Index ny = 2 * p.model.nv + nx;
-      K = RowMatrixXd::Zero(7, ny);
-      y0 = y1 = ys = err = VectorXd::Zero(ny);
-      cq = q_start = VectorXd::Zero(p.model.nq);
-      ys_dq = cv = VectorXd::Zero(p.model.nv);
-      h = m.settings.dt;
-    }
+    newTail(m, *this, m.settings.continuous ? 0 : static_cast<std::size_t>(kTailPeriods) * m.settings.control_every);
+    newContinuous(m, *this);
     noise = RowMatrixXd::Zero(0, m.noise_width);
+    reserveLogs(m, *this, 0);
+  }
+
+  long reserveLogs(const LoopModel & m, LoopData & d, long n_steps)
+  {
+    // Rows the next n_steps steps may log, and the tail a stop appends.
+    long need = d.logs.rows + static_cast<long>(d.tail.size());
+    const long end = std::min(m.settings.n_steps, d.k + std::max(0L, n_steps));
+    for (long k = d.k; k < end; ++k)
+      need += m.logged(k) ? 1 : 0;
+    const long total = m.n_logged + static_cast<long>(d.tail.size());
+    const long have = static_cast<long>(d.logs.time.size());
+    if (need <= have)
+      return have;
+    // Grow geometrically (few copies), by at most ~256 MB at a time (each call stays short, so a
+    // caller running in chunks sees Ctrl-C between them), never past what the run can log.
+    const long row_bytes = 8 * (m.noise_width + 6 * m.nAgents() + 21 + static_cast<long>(d.agents.size()) * 12
+                                + static_cast<long>(d.agents.empty() ? 0 : d.agents[0]->internals.size()));
+    const long step = std::max(1L << 10, std::min(have, (256L << 20) / std::max(1L, row_bytes)));
+    resizeLogs(d.logs, std::min(total, std::max(need, have + step)));
+    return static_cast<long>(d.logs.time.size());
   }
 
   void setNoise(const LoopModel & m, LoopData & d, long first, const RowMatrixXd & rows)

@@ -132,7 +132,10 @@ def same_result(got, want):
                 np.testing.assert_array_equal(g.attrs[k], v, err_msg=f"agent {i} attrs[{k}]")
     same_events(got.events, want.events)
     assert got.attrs["implementation"] == "compiled" and want.attrs["implementation"] == "python"
-    skip = {"wall_time_s", "implementation", "chain_solver"}
+    # Which solver and how often it ran are the implementation's (the Python loop's default is
+    # constraintDynamics); neither may fall back.
+    assert got.attrs["blockwise_fallbacks"] == want.attrs["blockwise_fallbacks"] == 0
+    skip = {"wall_time_s", "implementation", "implementation_reason", "chain_solver", "blockwise_solves"}
     # Continuous-time control: the step-size rule (err^(-1/5)) carries the error norm's
     # rounding into the step sizes; measured 2e-9 relative on the smallest step.
     sizes = {"continuous_h_min", "continuous_h_max"}

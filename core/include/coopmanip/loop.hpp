@@ -239,6 +239,11 @@ namespace coopmanip
   /// off its table); after an exception the data is not meant to be run further.
   bool run(const LoopModel & model, LoopData & data, long n_steps);
 
+  /// Make room in the logs for what the next `n_steps` steps may log (and the tail a stop
+  /// appends): allocates, in bounded increments, outside `run` (which allocates nothing);
+  /// returns the rows reserved. The constructor reserves none beyond the tail.
+  long reserveLogs(const LoopModel & model, LoopData & data, long n_steps);
+
   /// Sensor noise for the control instants first, first + 1, ... (rows, model.noise_width
   /// columns: agent i's q noise at noise_offset[i], its dq noise after it); replaces the
   /// previous rows. Allocates (once per call, not per step).

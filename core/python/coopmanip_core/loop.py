@@ -103,8 +103,16 @@ class Loop:
     # --- running --------------------------------------------------------------------------
 
     def run(self, n_steps: int) -> bool:
-        """Advance at most ``n_steps`` integration steps (GIL released); True when the run ended."""
+        """Advance at most ``n_steps`` integration steps (GIL released); True when the run ended.
+
+        The logs grow here, before the steps (:meth:`reserve`): a long run allocates as it goes,
+        in bounded pieces between chunks, never all at once."""
+        _loop.reserve(self.model, self.data, int(n_steps))
         return _loop.run(self.model, self.data, int(n_steps))
+
+    def reserve(self, n_steps: int) -> int:
+        """Room in the logs for what the next ``n_steps`` steps may log; returns the rows reserved."""
+        return _loop.reserve(self.model, self.data, int(n_steps))
 
     def set_noise(self, first: int, rows: np.ndarray) -> None:
         """Sensor noise for control instants ``first, first + 1, ...``: ``(n, noise_width)``,
