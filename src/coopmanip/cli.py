@@ -793,7 +793,9 @@ def _main(argv: list[str] | None) -> int:
     except BrokenPipeError:
         raise  # to main
     except InputError as e:
-        return _err(str(e).splitlines()[0])
+        for problem in e.problems:  # every problem the library found, one line each
+            _err(problem)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("coopmanip: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED

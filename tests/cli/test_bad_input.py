@@ -71,6 +71,21 @@ def test_bad_scenario_is_one_line_and_exit_2(case, base_text, write, tmp_path, c
     assert code == 2 and needle in err
 
 
+def test_every_problem_is_one_line_of_its_own(base_text, write, tmp_path, capsys):
+    """A PPC section without its gains: the schema finds four missing fields and the CLI prints
+    all four (not only the first), each naming its field, then exits 2 with nothing written."""
+    path = write(base_text.replace('kind = "gravity_compensation"', 'kind = "ppc"'))
+    out = tmp_path / "out"
+    for verb in (["run", str(path), "--out", str(out)], ["check", str(path)]):
+        code, _, err = run_cli(capsys, *verb)
+        lines = [l for l in err.strip().splitlines() if l.startswith("coopmanip: error:")]
+        assert code == 2, err
+        fields = ["controller.g_s", "controller.g_v", "controller.funnels_s", "controller.funnels_v"]
+        assert [f for f in fields if any(f"{f}: add it" in l for l in lines)] == fields, err
+        assert len(lines) == 4, err
+    assert not out.exists()
+
+
 def test_printed_experiment_puts_the_initial_error_on_the_funnel_boundary(base_text, write, capsys):
     """The reading notes: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
     text, _ = scenario_text("paper-exp-ppc")

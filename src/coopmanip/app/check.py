@@ -461,6 +461,7 @@ def check_scenario(scn: Scenario, text: str = "", n_samples: int = 200) -> Check
         rs = build_run(scn, text)
     except InputError as e:  # a field, unknown robot, centroid, unreachable grasp, ...
         rep = CheckReport()
-        rep.problem(str(e))
+        for problem in e.problems:
+            rep.problem(problem)
         return rep
     return check_run(rs, n_samples)

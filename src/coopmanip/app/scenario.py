@@ -242,7 +242,7 @@ def parse_scenario(text: str, source: str = "scenario") -> Scenario:
         shown = [f"{source}: {line}" for line in lines[:MAX_ERRORS]]
         if len(lines) > MAX_ERRORS:
             shown.append(f"... and {len(lines) - MAX_ERRORS} more")
-        raise ScenarioError("\n".join(shown)) from None
+        raise ScenarioError(*shown) from None
 
 
 def load_scenario(name_or_path: str) -> tuple[Scenario, str]:

@@ -48,7 +48,7 @@ __all__ = [
 
 
 class ScenarioError(InputError):
-    """Bad scenario input; ``str(e)`` is one line naming the field and the fix."""
+    """Bad scenario input: one line per problem, each naming the field and the fix."""
 
 
 def _numbers(v) -> list[float]:
