@@ -7,7 +7,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce demo test system-deps clean core
+.PHONY: reproduce demo test system-deps system-deps-test clean core
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,11 +17,23 @@ $(STAMP): pyproject.toml
 
 OUT ?= out/reproduce
 
+# A second `make reproduce` refreshes what the first wrote: --overwrite is given when OUT holds
+# coopmanip's manifest (.coopmanip-manifest.json; only the files it lists are replaced or
+# removed, your own files in OUT are kept) or does not exist yet (then it also clears the
+# staging folder a killed run left). A folder of yours without a manifest is refused unless
+# OVERWRITE=1. The parent folder is created first, so that the lock and the staging folder go
+# into it (out/, ignored by git) and not into the repository root.
+REFRESH = $(if $(or $(filter 1 yes true,$(OVERWRITE)),$(wildcard $(OUT)/.coopmanip-manifest.json),$(if $(wildcard $(OUT)),,new)),--overwrite)
+
 # Without a working compiler the reproduction still runs, on the Python implementation
-# (the run says so in one warning line).
-reproduce: system-deps $(STAMP)
+# (the run says so in one warning line); so a tool-chain that cannot be installed does not stop it.
+reproduce: $(STAMP)
+	-bash scripts/install-system-deps.sh main
 	-$(MAKE) --no-print-directory core
-	$(VENV)/bin/coopmanip reproduce --out $(OUT)
+	mkdir -p $(dir $(abspath $(OUT)))
+	$(VENV)/bin/coopmanip reproduce --out $(OUT) $(REFRESH) || { rc=$$?; \
+		[ $$rc -ne 2 ] || echo "make: to write into $(OUT) anyway give OVERWRITE=1, or choose another folder with OUT=DIR" >&2; \
+		exit $$rc; }
 
 demo: $(STAMP)
 	$(VENV)/bin/coopmanip demo
@@ -43,12 +55,16 @@ $(CORE_STAMP): $(STAMP) $(CORE_SOURCES)
 
 core: $(CORE_STAMP)
 
-# System packages: the compiler tool-chain for core/, headless Chromium for the report test and
-# Mesa EGL for offscreen MuJoCo rendering; installs only what is missing (needs root for that).
+# System packages (scripts/install-system-deps.sh; installs only what is missing, needs root for
+# that). The main job's: the compiler tool-chain for core/. The tests' add headless Chromium
+# (report and 3-D view tests) and Mesa EGL (offscreen MuJoCo rendering tests).
 system-deps:
-	bash scripts/install-system-deps.sh
+	bash scripts/install-system-deps.sh main
 
-test: system-deps $(STAMP) $(CORE_STAMP)
+system-deps-test:
+	bash scripts/install-system-deps.sh test
+
+test: system-deps-test $(STAMP) $(CORE_STAMP)
 	$(PY) -m pytest -q -n 2 --durations=15
 
 clean:
