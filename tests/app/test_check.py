@@ -10,10 +10,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from coopmanip.app.check import CheckReport, _distinct_arms, check_scenario, exact_tracking_torque
+from coopmanip.app.check import CheckReport, _collision_message, _distinct_arms, check_scenario, exact_tracking_torque
 from coopmanip.app.scenario import ScenarioError, load_scenario, parse_scenario
 from coopmanip.cli import main
 from coopmanip.models import arm as A
+from coopmanip.models.collision import Clearance
 from coopmanip.models.layouts import four_ur5_box
 from coopmanip.models.robots import UnknownRobotError, describe_robot
 
@@ -125,7 +126,10 @@ def test_redundant_arms_get_a_torque_need_and_joints_are_numbered_from_1():
     share = [float(m.split("at most ")[1].split("%")[0]) for m in needs]
     assert all(5.0 < s < 100.0 for s in share)  # holding 0.5 kg each against gravity: not 0.0 %
     assert all("joint" in m and "(panda_joint" in m for m in needs)
-    assert any("Appendix A input bound not computed" in m for m in rep.warnings)
+    # Appendix A is written for square arms: said once as a fact, not as a warning with advice
+    (line,) = [m for m in rep.info if m.startswith("Appendix A input bound: not defined")]
+    assert "arm 0 (panda: 7 joints)" in line and "6 task coordinates" in line
+    assert not any("Appendix A" in m or "nullspace_projector" in m for m in rep.warnings)
 
 
 def test_a_3_joint_urdf_with_a_6d_task_is_refused_by_check_and_run(tmp_path, capsys):
@@ -186,12 +190,31 @@ def test_ur5_bases_0_1_m_apart_are_refused_with_bodies_time_and_distance():
     assert 'collisions = "warn"' in text
     rep = check(text.replace('collisions = "warn"', 'collisions = "refuse"'))
     assert not rep.ok
-    msg = next(p for p in rep.problems if "bases stand too close" in p)
-    # two UR5 base links (about 0.15 m across) 0.1 m apart overlap by a few cm
-    assert "base_link of arm 0 and base_link of arm 2 are overlapping by 0.0" in msg and "margin 0.01 m" in msg
+    msg = next(p for p in rep.problems if "their bases overlap" in p)
+    # two UR5 base links (about 0.15 m across) 0.1 m apart overlap by a few cm: a collision, not a margin
+    assert "base_link of arm 0 and base_link of arm 2 are overlapping by 0.0" in msg and "margin" not in msg
     rep = check(text)
     assert not rep.ok and msg in rep.problems
     assert any(w.endswith('[check.collisions = "warn"]') and "collide along" in w for w in rep.warnings)
+
+
+@pytest.mark.parametrize(
+    "first, second, static",
+    [
+        ((0, "upper_arm_link"), (2, "forearm_link"), False),
+        ((1, "forearm_link"), (-1, "object"), False),
+        ((0, "base_link"), (2, "base_link"), True),
+    ],
+)
+def test_a_close_approach_is_not_called_a_collision(first, second, static):
+    """6 mm apart under a 1 cm margin is a close approach (said with the margin); 4 mm of
+    overlap, or bodies touching, is a collision."""
+    near = _collision_message(Clearance(first, second, 0.006, 30.35, static), 0.01)
+    assert "0.006 m apart" in near and "within the 0.01 m clearance margin" in near and "no contact" in near
+    assert "collide" not in near and "overlap" not in near
+    for d, said in ((-0.004, "overlapping by 0.004 m"), (0.0, "touching")):
+        hit = _collision_message(Clearance(first, second, d, 30.35, static), 0.01)
+        assert said in hit and ("collide" in hit or "overlap" in hit) and "margin" not in hit
 
 
 def test_paper_layout_does_not_collide_but_comes_within_the_margin():

@@ -1,5 +1,6 @@
 """Collision geometry: coal distances against hand computations, the robots' bodies, the built-in layouts."""
 
+import coal
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -8,6 +9,7 @@ from coopmanip.models.arm import inverse_kinematics, load_arm
 from coopmanip.models.collision import arm_geometry, body_distance, object_body, scene_clearances
 from coopmanip.models.layouts import four_ur5_box, paper_four_ur5
 from coopmanip.models.trajectory import paper_simulation_trajectory
+from coopmanip.models.visual import arm_visuals
 
 # GJK/EPA on boxes: coal's default distance tolerance is 1e-6 (relative); 1e-6 m is far below any margin.
 TOL = 1e-6
@@ -50,7 +52,24 @@ def test_links_holding_the_object_are_the_end_effectors_joint():
     panda = arm_geometry(load_arm("panda"))  # fingers locked: they ride on joint 7
     held = {panda.bodies[k].name for k in panda.holding}
     assert {"panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger"} == held
-    assert arm_geometry(load_arm("planar_widowx")).bodies == ()  # no <collision> in its URDF
+    widowx = arm_geometry(load_arm("planar_widowx"))
+    assert {widowx.bodies[k].name for k in widowx.holding} == {"link3"}  # bar, servo and gripper
+
+
+def test_planar_widowx_collides_as_it_looks():
+    """The shipped WidowX's collision bodies are its visual shapes: the same links, placements
+    and sizes (boxes and cylinders, no mesh: exact, nothing to hull)."""
+    arm = load_arm("planar_widowx")
+    bodies, shapes = arm_geometry(arm).bodies, arm_visuals(arm)
+    assert len(bodies) == len(shapes) == 7  # a bar and a servo drum per link, the gripper on link 3
+    for b, v in zip(bodies, shapes):
+        assert arm.model.names[b.joint] == v.joint and b.name == v.name.rpartition("_")[0]
+        assert np.allclose(b.placement.homogeneous, v.placement.homogeneous, atol=1e-12)
+        if v.kind == "box":
+            assert isinstance(b.geometry, coal.Box) and np.allclose(b.geometry.halfSide, v.size, atol=1e-12)
+        else:
+            assert v.kind == "cylinder" and isinstance(b.geometry, coal.Cylinder)
+            assert np.allclose([b.geometry.radius, b.geometry.halfLength], v.size, atol=1e-12)
 
 
 def test_same_base_and_same_grasp_collide():

@@ -240,23 +240,27 @@ def _body(who: tuple[int, str]) -> str:
 
 
 def _collision_message(c: Clearance, margin: float) -> str:
-    dist = f"{c.distance:.3f} m apart" if c.distance > 0 else f"overlapping by {-c.distance:.3f} m"
+    """One pair: a collision (the bodies touch or overlap) or a close approach (apart, but
+    closer than the clearance margin), said as such, with the distance and the margin."""
+    dist = c.separation()
     i, a = c.first
     j, b = c.second
+    within = f"within the {margin:g} m clearance margin ([check] collision_margin), no contact"
     if c.static:
+        verdict = "their bases overlap" if c.contact else "their bases stand closer than the clearance margin"
         return (
-            f"arms {i} and {j}: their bases stand too close ({a} of arm {i} and {b} of arm {j} are {dist}, "
-            f"margin {margin:g} m); move a base (arms[].base)"
+            f"arms {i} and {j}: {verdict} ({a} of arm {i} and {b} of arm {j} are {dist}"
+            f"{'' if c.contact else '; ' + within}); move a base (arms[].base)"
         )
+    when = f"at t = {c.time:.2f} s"
     if j < 0:
-        return (
-            f"arm {i}: its {a} and the object are {dist} at t = {c.time:.2f} s (margin {margin:g} m); "
-            "move its base or its grasp"
-        )
-    return (
-        f"arms {i} and {j} collide along the desired trajectory: {a} of arm {i} and {b} of arm {j} are {dist} "
-        f"at t = {c.time:.2f} s (margin {margin:g} m); move a base or a grasp"
-    )
+        if c.contact:
+            return f"arm {i}: its {a} collides with the object ({dist} {when}); move its base or its grasp"
+        return f"arm {i}: its {a} comes close to the object ({dist} {when}; {within}); move its base or its grasp"
+    pair = f"{a} of arm {i} and {b} of arm {j} are {dist} {when}"
+    if c.contact:
+        return f"arms {i} and {j} collide along the desired trajectory: {pair}; move a base or a grasp"
+    return f"arms {i} and {j} come close along the desired trajectory: {pair} ({within}); move a base or a grasp"
 
 
 def _collisions(rs: RunSetup, rep: CheckReport, samples: _Samples) -> None:
@@ -293,7 +297,7 @@ def _collisions(rs: RunSetup, rep: CheckReport, samples: _Samples) -> None:
     for c in rest[:MAX_COLLISIONS]:
         say(_collision_message(c, margin))
     if len(rest) > MAX_COLLISIONS:
-        say(f"... and {len(rest) - MAX_COLLISIONS} more pairs of bodies closer than {margin:g} m")
+        say(f"... and {len(rest) - MAX_COLLISIONS} more pairs of bodies closer than the {margin:g} m clearance margin")
     held = sorted({geoms[i].bodies[k].name for i in range(len(geoms)) for k in geoms[i].holding})
     dt = samples.times[1] - samples.times[0] if len(samples.times) > 1 else 0.0
     closest = (
@@ -303,8 +307,8 @@ def _collisions(rs: RunSetup, rep: CheckReport, samples: _Samples) -> None:
         else f"every clearance above {look:g} m"
     )
     rep.info.append(
-        f"collisions: {len(samples.times)} samples every {dt:.3g} s, margin {margin:g} m, URDF collision "
-        f"meshes as convex hulls; arm-arm (bases included) and arm-object without the links holding it "
+        f"collisions: {len(samples.times)} samples every {dt:.3g} s, clearance margin {margin:g} m, URDF collision "
+        f"shapes (meshes as convex hulls); arm-arm (bases included) and arm-object without the links holding it "
         f"({', '.join(held) or 'none'}); {closest}"
     )
 
@@ -352,6 +356,14 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
         AgentState(a, d, g, rs.q0[rs.plant.q_slices[i]], rs.v0[rs.plant.v_slices[i]])
         for i, (a, d, g) in enumerate(zip(rs.arms, datas, rs.grasps))
     ]
+    redundant = [f"arm {i} ({a.name}: {a.nv} joints)" for i, a in enumerate(rs.arms) if a.nv != P.dim]
+    if redundant:  # Appendix A is written in the task-space terms of square arms: it does not apply
+        rep.info.append(
+            f"Appendix A input bound: not defined here, its task-space terms need as many joints as the "
+            f"{P.dim} task coordinates ({', '.join(redundant)}); the PPC commands are checked at the first "
+            "step only"
+        )
+        return
     try:
         cd = coupled_dynamics(agents, rs.obj_nominal)
     except SingularConfigurationError as e:
@@ -404,8 +416,9 @@ def _appendix_a(rs: RunSetup, ctrl: PPCController, rep: CheckReport) -> None:
     lim = min(float(np.min(l)) for l in rs.torque_limits)
     if np.max(b.u_i_bar) > lim:
         rep.warnings.append(
-            f"Appendix A input bound {np.max(b.u_i_bar):.3g} exceeds the smallest torque limit "
-            f"{lim:.3g} N m (the bound is sufficient, not tight)"
+            f"Appendix A input bound {np.max(b.u_i_bar):.3g} N m exceeds the smallest torque limit "
+            f"{lim:.3g} N m: Appendix A does not guarantee that these gains keep the torques within the "
+            "limits (the bound is sufficient, not tight; the run measures the torques)"
         )
 
 

@@ -11,6 +11,11 @@ the object frame ``O``.
 
 Units: m. Frames: every placement is in the world frame ``W``.
 
+A pair closer than a clearance margin (``coopmanip check``: ``[check]
+collision_margin``, 1 cm by default, room for tracking errors) is a close
+approach; only bodies that touch or overlap (:attr:`Clearance.contact`)
+collide.
+
 Pairs that are checked (:func:`scene_clearances`):
 
 * arm-arm: every body of one arm against every body of another (bases included:
@@ -163,6 +168,21 @@ class Clearance:
     distance: float
     time: float
     static: bool = False
+
+    @property
+    def contact(self) -> bool:
+        """The bodies touch or overlap (distance <= 0): a collision. A positive distance below a
+        clearance margin is a close approach, not a collision."""
+        return self.distance <= 0.0
+
+    def separation(self) -> str:
+        """The distance in words, in mm resolution: ``"0.006 m apart"``, ``"touching"`` or
+        ``"overlapping by 0.004 m"`` (convex hulls: the meshes are at least that far apart)."""
+        if self.distance > 0:
+            return f"{self.distance:.3f} m apart"
+        if self.distance > -5e-4:
+            return "touching"
+        return f"overlapping by {-self.distance:.3f} m"
 
 
 def scene_clearances(

@@ -67,37 +67,51 @@ def planar_widowx_link_inertias(p: PlanarWidowXParameters = PlanarWidowXParamete
     return out
 
 
-#: Visual sizes (m): a bar per link, a servo drum per joint; for rendering only (no inertia, no collision).
+#: Shape sizes (m): a bar per link, a servo drum per joint. The same shapes are the link's
+#: ``<visual>`` (rendering) and ``<collision>`` (``coopmanip check``'s clearances) elements;
+#: they carry no inertia (the ``<inertial>`` is the rod + servo model above).
 _BAR_WIDTH = 0.03
 _SERVO_RADIUS, _SERVO_LENGTH = 0.022, 0.045
 
 
-def _visuals(seg: np.ndarray, gripper: float) -> list[str]:
-    """``<visual>`` elements of one link: a bar from the joint to the distal point, the
-    joint's servo drum (axis y), and for the last link the gripper out to ``ee``."""
+def _shapes(seg: np.ndarray, gripper: float) -> list[tuple[str, str, str]]:
+    """``(origin, geometry, material)`` elements of one link's shapes: a bar from the joint to
+    the distal point, the joint's servo drum (axis y), and for the last link the gripper out
+    to ``ee``."""
     L = float(np.linalg.norm(seg))
     pitch = float(np.arctan2(-seg[2], seg[0]))  # rotation about y taking x onto the segment
     c = 0.5 * seg
     out = [
-        "    <visual>",
-        f'      <origin xyz="{c[0]:.9g} {c[1]:.9g} {c[2]:.9g}" rpy="0 {pitch:.9g} 0"/>',
-        f'      <geometry><box size="{L:.9g} {_BAR_WIDTH} {_BAR_WIDTH}"/></geometry>',
-        '      <material name="widowx_link"><color rgba="0.15 0.15 0.17 1"/></material>',
-        "    </visual>",
-        "    <visual>",
-        '      <origin xyz="0 0 0" rpy="1.57079632679 0 0"/>',
-        f'      <geometry><cylinder radius="{_SERVO_RADIUS}" length="{_SERVO_LENGTH}"/></geometry>',
-        '      <material name="widowx_servo"><color rgba="0.55 0.55 0.6 1"/></material>',
-        "    </visual>",
+        (
+            f'<origin xyz="{c[0]:.9g} {c[1]:.9g} {c[2]:.9g}" rpy="0 {pitch:.9g} 0"/>',
+            f'<geometry><box size="{L:.9g} {_BAR_WIDTH} {_BAR_WIDTH}"/></geometry>',
+            '<material name="widowx_link"><color rgba="0.15 0.15 0.17 1"/></material>',
+        ),
+        (
+            '<origin xyz="0 0 0" rpy="1.57079632679 0 0"/>',
+            f'<geometry><cylinder radius="{_SERVO_RADIUS}" length="{_SERVO_LENGTH}"/></geometry>',
+            '<material name="widowx_servo"><color rgba="0.55 0.55 0.6 1"/></material>',
+        ),
     ]
     if gripper > 0:
-        out += [
-            "    <visual>",
-            f'      <origin xyz="{L + 0.5 * gripper:.9g} 0 0" rpy="0 0 0"/>',
-            f'      <geometry><box size="{gripper:.9g} {1.5 * _BAR_WIDTH} {0.5 * _BAR_WIDTH}"/></geometry>',
-            '      <material name="widowx_gripper"><color rgba="0.75 0.75 0.78 1"/></material>',
-            "    </visual>",
-        ]
+        out.append(
+            (
+                f'<origin xyz="{L + 0.5 * gripper:.9g} 0 0" rpy="0 0 0"/>',
+                f'<geometry><box size="{gripper:.9g} {1.5 * _BAR_WIDTH} {0.5 * _BAR_WIDTH}"/></geometry>',
+                '<material name="widowx_gripper"><color rgba="0.75 0.75 0.78 1"/></material>',
+            )
+        )
+    return out
+
+
+def _visuals(seg: np.ndarray, gripper: float) -> list[str]:
+    """The link's ``<visual>`` elements, then its ``<collision>`` elements: the same shapes."""
+    shapes = _shapes(seg, gripper)
+    out = []
+    for origin, geometry, material in shapes:
+        out += ["    <visual>", f"      {origin}", f"      {geometry}", f"      {material}", "    </visual>"]
+    for origin, geometry, _ in shapes:
+        out += ["    <collision>", f"      {origin}", f"      {geometry}", "    </collision>"]
     return out
 
 

@@ -25,6 +25,14 @@
       <geometry><cylinder radius="0.022" length="0.045"/></geometry>
       <material name="widowx_servo"><color rgba="0.55 0.55 0.6 1"/></material>
     </visual>
+    <collision>
+      <origin xyz="0.070962 0 -0.0238835" rpy="0 0.324658438 0"/>
+      <geometry><box size="0.149746813 0.03 0.03"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 0" rpy="1.57079632679 0 0"/>
+      <geometry><cylinder radius="0.022" length="0.045"/></geometry>
+    </collision>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/>
@@ -50,6 +58,14 @@
       <geometry><cylinder radius="0.022" length="0.045"/></geometry>
       <material name="widowx_servo"><color rgba="0.55 0.55 0.6 1"/></material>
     </visual>
+    <collision>
+      <origin xyz="0.071015 0 0" rpy="0 -0 0"/>
+      <geometry><box size="0.14203 0.03 0.03"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 0" rpy="1.57079632679 0 0"/>
+      <geometry><cylinder radius="0.022" length="0.045"/></geometry>
+    </collision>
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/>
@@ -80,6 +96,18 @@
       <geometry><box size="0.01 0.045 0.015"/></geometry>
       <material name="widowx_gripper"><color rgba="0.75 0.75 0.78 1"/></material>
     </visual>
+    <collision>
+      <origin xyz="0.07518 0 0" rpy="0 -0 0"/>
+      <geometry><box size="0.15036 0.03 0.03"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 0" rpy="1.57079632679 0 0"/>
+      <geometry><cylinder radius="0.022" length="0.045"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.15536 0 0" rpy="0 0 0"/>
+      <geometry><box size="0.01 0.045 0.015"/></geometry>
+    </collision>
   </link>
   <joint name="ee_joint" type="fixed">
     <parent link="link3"/>
