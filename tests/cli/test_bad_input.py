@@ -86,6 +86,33 @@ def test_every_problem_is_one_line_of_its_own(base_text, write, tmp_path, capsys
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("m_star = [1.0, 1.0]", "m_star = [1.0, 3.0]"),  # positive weights exist: the message names them
+        # a grasp 2 cm above the other: the centre of mass is off the segment between them, no weights
+        ("grasp = { position = [0.0675, 0.0, 0.0], rpy", "grasp = { position = [0.0675, 0.0, 0.02], rpy"),
+    ],
+)
+def test_an_infeasible_m_star_names_the_field_and_a_fix_that_works_here(old, new, base_text, write, capsys):
+    """The refusal names distribution.m_star with the offset in mm (no numpy arrays), and its fix,
+    applied to this very layout, makes check pass."""
+    bad = base_text.replace(old, new, 1)
+    code, _, err = run_cli(capsys, "check", str(write(bad)))
+    (line,) = [l for l in err.splitlines() if l.startswith("coopmanip: error:")]
+    assert code == 2 and line.startswith("coopmanip: error: distribution.m_star: the m*-weighted centroid"), err
+    assert " mm from the object's centre of mass" in line and "array" not in line and "0.0333" not in line
+    assert "coopmanip.models" not in line  # a scenario option, not a Python function
+    if "give m_star = [" in line:
+        fixed = bad.replace("m_star = [1.0, 3.0]", "m_star = " + line.split("give m_star = ")[1].split("]")[0] + "]")
+    else:
+        assert 'method = "moore_penrose"' in line
+        fixed = bad.replace("[distribution]", '[distribution]\nmethod = "moore_penrose"')
+    assert fixed != bad
+    code, out, err = run_cli(capsys, "check", str(write(fixed, "fixed.toml")))
+    assert code == 0 and "feasible" in out, err
+
+
 def test_printed_experiment_puts_the_initial_error_on_the_funnel_boundary(base_text, write, capsys):
     """The reading notes: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
     text, _ = scenario_text("paper-exp-ppc")

@@ -12,6 +12,7 @@ from coopmanip.models.grasp import (
     Grasp,
     LoadDistribution,
     centroid_weights,
+    check_centroid_condition,
     distribution_blocks,
     distribution_matrix,
     grasp_jacobian,
@@ -19,6 +20,7 @@ from coopmanip.models.grasp import (
     internal_wrench_projector,
     object_pose_from_ee,
     object_twist_from_ee,
+    satisfying_weights,
 )
 
 
@@ -106,6 +108,44 @@ def test_centroid_weights_refuse_com_outside_grasps():
     P = [np.array([0.2, 0.0, 0.0]), np.array([0.3, 0.0, 0.0])]
     with pytest.raises(CentroidConditionError):
         centroid_weights(P)
+
+
+def test_the_refusal_offers_weights_that_satisfy_the_condition_as_written():
+    """The error's weights keep the mean of the given m* and, written with their few digits,
+    satisfy the condition to the check's own 1e-9 m; its message gives the offset in mm."""
+    P = [np.array([-0.2, 0.0, 0.0]), np.array([0.1, 0.0, 0.0])]
+    with pytest.raises(CentroidConditionError) as e:
+        check_centroid_condition([2.0, 2.0], P)
+    # equal weights: the centroid of the grasp points (0.2, 0, 0) and (-0.1, 0, 0) is 50 mm along +x
+    assert "50 mm from the object's centre of mass (at [50, 0, 0] mm" in str(e.value)
+    assert np.allclose(e.value.offset, [0.05, 0.0, 0.0], atol=1e-15)
+    w = e.value.weights
+    assert w.mean() == pytest.approx(2.0, rel=1e-8) and w[1] == pytest.approx(2 * w[0], rel=1e-8)
+    assert f"m* = [{', '.join(map(repr, w.tolist()))}]" in str(e.value)
+    check_centroid_condition([float(repr(x)) for x in w.tolist()], P)  # what the message says, read back
+
+
+def test_positive_weights_are_found_where_least_squares_gives_a_negative_one():
+    """Five grasps (m) with the centre of mass strictly inside their hull, where the weights closest
+    to all ones have a negative entry: the linear programme still finds positive ones."""
+    P = [[0.13, 0.06, 0.0], [-0.22, 0.01, 0.0], [0.07, 0.1, 0.0], [-0.06, 0.18, 0.0], [-0.13, -0.07, 0.0]]
+    with pytest.raises(CentroidConditionError):
+        centroid_weights(P)
+    w = satisfying_weights(P)
+    assert w is not None and w.min() > 0 and w.mean() == pytest.approx(1.0, rel=1e-8)
+    check_centroid_condition(w, P)
+
+
+def test_no_weights_when_the_centre_of_mass_is_on_the_hulls_boundary_or_outside():
+    """On a segment between two of three grasps (weight 0 for the third) or beside a pair of grasps:
+    no positive weights exist, and the error says so instead of naming weights."""
+    beside = [np.array([0.2, 0.0, 0.0]), np.array([0.3, 0.0, 0.0])]
+    edge = [np.array([-0.0675, 0.0, 0.0]), np.array([0.0675, 0.0, 0.0]), np.array([0.0, 0.1, 0.0])]
+    for P in (beside, edge):
+        assert satisfying_weights(P) is None
+        with pytest.raises(CentroidConditionError, match="no positive weights") as e:
+            check_centroid_condition(np.ones(len(P)), P)
+        assert e.value.weights is None
 
 
 def test_object_twist_inverts_grasp_jacobian(rng):

@@ -14,8 +14,9 @@ import pinocchio as pin
 from ..control.adaptive import PaperDelta
 from ..control.base import AgentContext, AgentController
 from ..control.ppc import PPCController, python_only_options
+from ..errors import InputError
 from ..models.arm import ArmModel, inertial_parameters, load_arm
-from ..models.grasp import Grasp, LoadDistribution
+from ..models.grasp import CentroidConditionError, Grasp, LoadDistribution
 from ..models.object import RigidObject
 from ..models.trajectory import Trajectory
 from ..sim import compiled
@@ -157,6 +158,30 @@ def _python_only(plant: PlantModel, controllers: list[AgentController]) -> str:
     return f"PPC option(s) controller.{', controller.'.join(opts)}" if opts else ""
 
 
+def _distribution(scn: Scenario, offs: list[np.ndarray]) -> LoadDistribution:
+    """The load distribution; a refusal names the ``[distribution]`` field and a fix that works for
+    this layout: weights that satisfy the centroid condition, or (when no positive ones exist)
+    other grasps or a method without the condition."""
+    d, n = scn.distribution, len(offs)
+    try:
+        return LoadDistribution.create(d.m_star or [1.0] * n, d.J_star or [1.0] * n, offs, d.method)
+    except CentroidConditionError as e:
+        field = "distribution.m_star" + ("" if d.m_star else " (left out: all 1)")
+        if e.weights is not None:
+            fix = f"give m_star = [{', '.join(map(repr, e.weights.tolist()))}] in [distribution], or move the grasps"
+        else:
+            fix = (
+                "no positive m_star satisfies it for these grasps (the centre of mass is not strictly inside "
+                "their convex hull): move the grasps (arms[].grasp) around it, or give "
+                'method = "moore_penrose" in [distribution] (no centroid condition)'
+            )
+        raise ScenarioError(
+            f'{field}: {e.finding} for Erhart-Hirche sharing (method = "erhart_hirche"); {fix}'
+        ) from None
+    except InputError as e:
+        raise ScenarioError(f"distribution: {e.problems[0].removeprefix('load distribution: ')}") from None
+
+
 def build_run(scn: Scenario, text: str = "") -> RunSetup:
     """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages."""
     n = len(scn.arms)
@@ -164,8 +189,7 @@ def build_run(scn: Scenario, text: str = "") -> RunSetup:
     obj_true = scn.object.to_domain()
     obj_nom = scn.object.nominal_domain(obj_true)
     offs = [g.p_EO_O for g in grasps]
-    d = scn.distribution
-    distribution = LoadDistribution.create(d.m_star or [1.0] * n, d.J_star or [1.0] * n, offs, d.method)
+    distribution = _distribution(scn, offs)
     traj = scn.trajectory.to_domain()
     X_WO0 = scn.initial.se3() if scn.initial is not None else traj.sample(0.0).X
     plant = build_plant(arms, grasps, obj_true, truths)

@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 import pinocchio as pin
+from scipy.optimize import linprog
 
 from ..conventions import cross, skew
 from ..errors import InputError
@@ -37,6 +38,7 @@ __all__ = [
     "grasp_matrix",
     "check_centroid_condition",
     "centroid_weights",
+    "satisfying_weights",
     "distribution_blocks",
     "distribution_matrix",
     "internal_wrench_projector",
@@ -65,7 +67,23 @@ class Grasp:
 
 
 class CentroidConditionError(InputError):
-    """The object's centre of mass is not the m*-weighted centroid of the grasp points."""
+    """The object's centre of mass is not the m*-weighted centroid of the grasp points.
+
+    ``finding``: what is wrong, in words (the offset in mm); ``offset``: that centroid
+    from the centre of mass (m, object axes); ``weights``: positive m* that satisfy the
+    condition, written with as few digits as keep it (:func:`satisfying_weights`), or
+    None when none exist (the centre of mass is not strictly inside the grasp points'
+    convex hull). Set by :func:`check_centroid_condition`.
+    """
+
+    finding: str = ""
+    offset: np.ndarray | None = None
+    weights: np.ndarray | None = None
+
+
+def _mm(v: np.ndarray) -> str:
+    """A vector in m as rounded mm: ``[0, 33.3, 0] mm``."""
+    return "[" + ", ".join(f"{x * 1e3:.3g}" if abs(x) >= 5e-7 else "0" for x in v) + "] mm"
 
 
 def object_pose_from_ee(X_WE: pin.SE3, grasp: Grasp) -> pin.SE3:
@@ -98,6 +116,11 @@ def grasp_matrix(p_EO_W: Sequence[np.ndarray]) -> np.ndarray:
     return np.vstack([grasp_jacobian(p) for p in p_EO_W])
 
 
+def _centroid(m: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The m*-weighted mean of the offsets ``P`` (N x 3, m): ``sum m*_i p_EO_i / sum m*_i``."""
+    return (m[:, None] * P).sum(axis=0) / m.sum()
+
+
 def check_centroid_condition(
     m_star: np.ndarray | Sequence[float], p_EO_O: Sequence[np.ndarray], tol: float = 1e-9
 ) -> None:
@@ -105,18 +128,65 @@ def check_centroid_condition(
 
     ``sum_i m*_i p_EO_i = 0`` (erratum 2, docs/conventions.md) is constant in object axes,
     so checking it once on the offline offsets covers the whole run.
-    ``tol`` is in metres, on the weighted mean offset.
+    ``tol`` is in metres, on the weighted mean offset. The error carries weights that
+    would satisfy it (or None) and the offset (:class:`CentroidConditionError`).
     """
     m = np.asarray(m_star, dtype=float)
     P = np.asarray(p_EO_O, dtype=float)
-    c = (m[:, None] * P).sum(axis=0) / m.sum()
-    if np.linalg.norm(c) > tol:
-        raise CentroidConditionError(
-            "load distribution: the m*-weighted centroid of the grasp points is "
-            f"{np.array2string(-c, precision=6)} m from the object's centre of mass (must be 0): "
-            "move the grasps symmetrically about the centre of mass or choose m* with "
-            "coopmanip.models.grasp.centroid_weights"
+    c = _centroid(m, P)
+    if np.linalg.norm(c) <= tol:
+        return
+    w = satisfying_weights(P, tol, mean=float(m.mean()))
+    finding = (
+        f"the m*-weighted centroid of the grasp points is {np.linalg.norm(c) * 1e3:.3g} mm from the object's "
+        f"centre of mass (at {_mm(-c)} in object axes; it must be 0)"
+    )
+    fix = (
+        f"the weights m* = [{', '.join(map(repr, w.tolist()))}] satisfy it"
+        if w is not None
+        else "no positive weights satisfy it (the centre of mass is not strictly inside the grasp points' "
+        "convex hull): grasp the object around its centre of mass"
+    )
+    e = CentroidConditionError(f"load distribution: {finding}; {fix}")
+    e.finding, e.offset, e.weights = finding, -c, w
+    raise e
+
+
+def satisfying_weights(
+    p_EO_O: Sequence[np.ndarray], tol: float = 1e-9, floor: float = 1e-3, mean: float = 1.0
+) -> np.ndarray | None:
+    """Positive weights m* with ``|sum m*_i p_EO_i| / sum m*_i <= tol`` (m) and the given ``mean``
+    (the scale of m* against J* matters to the distribution; keep the one the user gave), written
+    with the fewest significant digits (3 to 17) that still satisfy it; None when none exist.
+
+    :func:`centroid_weights` (closest to all ones) when it has them; else the weights whose
+    smallest share is largest (a linear programme, SciPy's HiGHS), which finds positive
+    weights whenever the centre of mass is strictly inside the grasp points' convex hull.
+    """
+    P = np.asarray(p_EO_O, dtype=float)
+    n = len(P)
+    try:
+        w = centroid_weights(P, floor)
+    except CentroidConditionError:
+        # max t  s.t.  P^T m = 0, sum m = n, m_i >= t: variables (m, t)
+        res = linprog(
+            c=np.r_[np.zeros(n), -1.0],
+            A_ub=np.c_[-np.eye(n), np.ones(n)],
+            b_ub=np.zeros(n),
+            A_eq=np.r_[np.c_[P.T, np.zeros(3)], [np.r_[np.ones(n), 0.0]]],
+            b_eq=np.r_[np.zeros(3), n],
+            bounds=[(0, None)] * n + [(0, 1)],
+            method="highs",
         )
+        if res.status != 0 or res.x[-1] < floor:
+            return None
+        w = res.x[:n]
+    w = w * (mean / w.mean())
+    for digits in (3, 4, 6, 9, 12, 15, 17):
+        short = np.array([float(f"{x:.{digits}g}") for x in w])
+        if np.linalg.norm(_centroid(short, P)) <= tol:
+            return short
+    return None  # (17 digits round-trip: reached only when the condition holds within tol at no precision)
 
 
 def centroid_weights(p_EO_O: Sequence[np.ndarray], floor: float = 1e-3) -> np.ndarray:
@@ -131,7 +201,8 @@ def centroid_weights(p_EO_O: Sequence[np.ndarray], floor: float = 1e-3) -> np.nd
     if np.linalg.norm(P @ m) > 1e-9 * max(1.0, np.abs(P).max()) or m.min() < floor:
         raise CentroidConditionError(
             "load distribution: no positive weights m* put the object's centre of mass at the "
-            "weighted centroid of the grasp points; grasp the object around its centre of mass"
+            "weighted centroid of the grasp points (it is outside their convex hull); grasp the object "
+            "around its centre of mass"
         )
     return m
 
