@@ -295,6 +295,8 @@ def cmd_reproduce(args) -> int:
     print(f"report: {summary.report}")
     for c in summary.claims:
         print(f"  [{verdict(c.holds)[0]:>13}] {c.claim}: {c.measured}")
+        if c.holds is False:  # why, from the same numbers (a ratio below 1 of a run that stopped early)
+            print(f"  {'':>15} because {c.note}")
     return 0
 
 

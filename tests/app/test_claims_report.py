@@ -116,3 +116,33 @@ def test_ppc_claims_of_a_run_without_funnel_ratios_say_so_and_do_not_hold():
     assert funnels.holds is False and "pose n/a, velocity 0.5 " in funnels.measured
     exp = _experiment_ppc_claim(m)
     assert exp.holds is False and "pose n/a" in exp.measured
+
+
+def _ppc_metrics(status: str, t: float, torque: float, velocity: float) -> dict:
+    return {
+        "status": status,
+        "funnel_ratio_max": 0.916,
+        "velocity_funnel_ratio_max": velocity,
+        "sim_time_s": t,
+        "torque_ratio_max": torque,
+        "events": [],
+    }
+
+
+def test_a_verdict_says_why_from_the_numbers_it_was_decided_on():
+    """The 1 kHz run stopped at 3.92 s with a torque ratio of 0.941: the torque claim does not hold
+    because the run stopped, and its note says so (and that 0.941 is within the limit); the
+    continuous run completed its 40 s: no word of stopping. A ratio above 1 is named as the reason."""
+    from coopmanip.app.claims import _ppc_claims
+
+    funnels, torques = _ppc_claims(_ppc_metrics("stopped", 3.92, 0.941, 1.44), " (sampled)", "sampled")
+    assert torques.holds is False
+    assert torques.note.startswith("the run stopped at 3.92 s: not shown over the whole run; ")
+    assert "max |tau_cmd| / 150 N m 0.941 <= 1" in torques.note
+    assert funnels.holds is False and "max |e|/rho velocity 1.44 >= 1: a funnel was left" in funnels.note
+    funnels, torques = _ppc_claims(_ppc_metrics("completed", 40.0, 0.94, 0.958), " (simulation)", "continuous")
+    assert funnels.holds is True and torques.holds is True
+    for c in (funnels, torques):
+        assert c.note.startswith("the run completed its 40 s") and "stopped" not in c.note and ">" not in c.note
+    (_, over) = _ppc_claims(_ppc_metrics("completed", 40.0, 1.24, 0.958), "", "continuous")
+    assert over.holds is False and over.note.startswith("max |tau_cmd| / 150 N m 1.24 > 1")

@@ -8,7 +8,7 @@ the run, never tuned away.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeGuard
 
@@ -150,6 +150,57 @@ def _stop_text(m: dict) -> str:
     return f"; run {m['status']}: {ev[0]['message']}" if ev else ""
 
 
+@dataclass(frozen=True)
+class _Test:
+    """One condition of a claim's verdict, and what the note says when it is met or not (with the
+    same number the verdict was decided on)."""
+
+    passed: bool
+    met: str
+    unmet: str
+
+
+def _claim(statement: str, measured: str, tests: Sequence[_Test], context: str = "") -> Claim:
+    """A claim whose verdict and note come from the same tests: it holds when every test passes;
+    the note gives the failed tests first, then the passed ones, then ``context``."""
+    said = [t.unmet for t in tests if not t.passed] + [t.met for t in tests if t.passed]
+    return Claim(statement, measured, all(t.passed for t in tests), "; ".join(said + ([context] if context else [])))
+
+
+def _completed(m: dict) -> _Test:
+    """The run lasted its whole duration (a claim about the run needs all of it)."""
+    t = f"{m['sim_time_s']:.3g} s"
+    return _Test(
+        m["status"] == "completed",
+        f"the run completed its {t}",
+        f"the run {m['status']} at {t}: not shown over the whole run",
+    )
+
+
+def _at_most(x: float | None, limit: float, what: str, unit: str = "", of: str = "") -> _Test:
+    """``what = x <= limit`` (``x`` None: not measured, which fails); ``of``: what the limit is."""
+    if x is None:
+        return _Test(False, "", f"{what} not measured")
+    u = f" {unit}" if unit else ""
+    return _Test(x <= limit, f"{what} {x:.3g}{u} <= {limit:.3g}{u}{of}", f"{what} {x:.3g}{u} > {limit:.3g}{u}{of}")
+
+
+def _inside(x: float | None, what: str) -> _Test:
+    """``|e|/rho < 1`` for one family of funnels (``x`` None: not measured, which fails)."""
+    if x is None:
+        return _Test(False, "", f"max |e|/rho {what} not measured")
+    return _Test(x < 1.0, f"max |e|/rho {what} {x:.3g} < 1", f"max |e|/rho {what} {x:.3g} >= 1: a funnel was left")
+
+
+def _funnel_tests(m: dict) -> list[_Test]:
+    """A PPC run kept its pose and velocity errors inside their funnels over the whole run."""
+    return [
+        _completed(m),
+        _inside(m.get("funnel_ratio_max"), "pose"),
+        _inside(m.get("velocity_funnel_ratio_max"), "velocity"),
+    ]
+
+
 def _pitch_ill_posed() -> tuple[bool, str]:
     """The PPC scenario with the adaptive scenario's pitch amplitude pi/6 must be refused."""
     scn, text = load_scenario(SIM_PPC)
@@ -229,35 +280,28 @@ def evaluate_claims(
     return out
 
 
-def _inside_funnels(m: dict) -> bool:
-    """Whether a completed run kept its pose and velocity errors inside their funnels (a missing
-    ratio counts as outside)."""
-    return m["status"] == "completed" and (m["funnel_ratio_max"] or 2) < 1 and (m["velocity_funnel_ratio_max"] or 2) < 1
-
-
 def _ppc_claims(m: dict, suffix: str, control: str) -> list:
     """The simulation PPC's two claims on one run's metrics (``control``: its control model)."""
-    inside = _inside_funnels(m)
     if control == "continuous":
-        note = "continuous time, the laws at every integrator stage, as the paper's simulation ran"
+        context = "continuous time, the laws at every integrator stage, as the paper's simulation ran"
     else:
-        note = (
+        context = (
             "zero-order hold: the printed gains need ~18 kHz on this layout (coopmanip check, control-rate study); "
             "the theorem is continuous-time"
         )
     return [
-        Claim(
+        _claim(
             "PPC: pose and velocity errors stay inside their funnels" + suffix,
             f"max |e|/rho pose {_g(m.get('funnel_ratio_max'))}, velocity {_g(m.get('velocity_funnel_ratio_max'))} "
             f"over {m['sim_time_s']:.3g} s (every control call)" + _stop_text(m),
-            inside,
-            note,
+            _funnel_tests(m),
+            context,
         ),
-        Claim(
+        _claim(
             "PPC: joint torques within 150 N m" + suffix,
             f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s (every control call)",
-            m["torque_ratio_max"] <= 1.0 and m["status"] == "completed",
-            "holds only over the simulated time when the run stopped early",
+            [_completed(m), _at_most(m["torque_ratio_max"], 1.0, "max |tau_cmd| / 150 N m")],
+            "commanded torques, before saturation",
         ),
     ]
 
@@ -268,19 +312,17 @@ def _has_errors(m: dict | None) -> TypeGuard[dict]:
 
 
 def _adaptive_convergence_claim(m: dict) -> Claim:
-    ok = (
-        m["status"] == "completed"
-        and m["steady_position_error_m"] <= 0.1 * m["max_position_error_m"]
-        and m["steady_orientation_error_rad"] <= 0.1 * m["max_orientation_error_rad"]
-    )
-    return Claim(
+    p_max, o_max = m["max_position_error_m"], m["max_orientation_error_rad"]
+    return _claim(
         "Adaptive: the pose errors converge (simulation)",
-        f"max / last-10% position error {m['max_position_error_m']:.3g} / "
+        f"max / last-10% position error {p_max:.3g} / "
         f"{_g(m['steady_position_error_m'])} m, "
-        f"orientation {m['max_orientation_error_rad']:.3g} / {_g(m['steady_orientation_error_rad'])} rad"
-        + _stop_text(m),
-        ok,
-        "criterion: steady errors at most 10 % of the worst, run completed",
+        f"orientation {o_max:.3g} / {_g(m['steady_orientation_error_rad'])} rad" + _stop_text(m),
+        [
+            _completed(m),
+            _at_most(m["steady_position_error_m"], 0.1 * p_max, "last-10% position error", "m", " (10 % of the worst)"),
+            _at_most(m["steady_orientation_error_rad"], 0.1 * o_max, "last-10% orientation error", "rad", " (10 %)"),
+        ],
     )
 
 
@@ -294,22 +336,25 @@ def _estimate_growth(r: SimulationResult) -> float:
 
 def _adaptive_bounded_claim(m: dict, r: SimulationResult) -> Claim:
     growth = _estimate_growth(r)
-    ok = bool(np.isfinite(growth) and growth < 10 and m["status"] == "completed")
-    return Claim(
+    bounded = _Test(
+        bool(np.isfinite(growth) and growth < 10),
+        f"largest growth {growth:.3g} < 10",
+        f"largest growth {growth:.3g}: not finite and below 10",
+    )
+    return _claim(
         "Adaptive: the estimates stay bounded (simulation)",
         f"largest ||theta_hat(t)|| / ||theta_hat(0)|| over agents and the object: {growth:.3g}",
-        ok,
-        "criterion: finite and below 10 over the run",
+        [_completed(m), bounded],
     )
 
 
 def _adaptive_torque_claim(m: dict) -> Claim:
-    return Claim(
+    return _claim(
         "Adaptive: joint torques within 150 N m (simulation)",
         f"max |tau_cmd| / 150 N m = {m['torque_ratio_max']:.3g}; against the URDF ratings "
         f"(28 N m wrists) {m['torque_ratio_urdf_max']:.3g}",
-        m["torque_ratio_max"] <= 1.0,
-        "commanded torques, before saturation",
+        [_at_most(m["torque_ratio_max"], 1.0, "max |tau_cmd| / 150 N m")],
+        f"commanded torques, before saturation, over the {m['sim_time_s']:.3g} s simulated",
     )
 
 
@@ -353,17 +398,16 @@ def _earlier_ppc_claims(results: dict[str, SimulationResult], metrics: dict[str,
     t_end = min(re_.time[-1], rp.time[-1])
     a_e, a_p = _integral_abs_pose_error(re_, t_end), _integral_abs_pose_error(rp, t_end)
     return [
-        Claim(
+        _claim(
             "Earlier PPC: torques peak above 150 N m in the first millisecond",
             f"peak |tau_cmd| over t in [0, 1 ms] = {peak:.4g} N m",
-            peak > 150.0,
-            "",
+            [_Test(peak > 150.0, f"peak {peak:.4g} N m > 150 N m", f"peak {peak:.4g} N m <= 150 N m")],
         ),
-        Claim(
+        _claim(
             "Earlier PPC: better transient (smaller pose error)",
             f"integral of ||e_s|| over [0, {t_end:.3g}] s: earlier {a_e:.4g}, this paper's {a_p:.4g}" + _stop_text(me),
-            a_e < a_p,
-            "compared over the time both runs lasted",
+            [_Test(a_e < a_p, f"earlier {a_e:.4g} < {a_p:.4g}", f"earlier {a_e:.4g} >= {a_p:.4g}")],
+            f"compared over the {t_end:.3g} s both runs lasted",
         ),
     ]
 
@@ -372,34 +416,38 @@ def _pitch_claim(metrics: dict[str, dict]) -> Claim:
     """PPC refuses a pi/6 pitch amplitude (a check, no run); the adaptive law runs it."""
     refused, msg = _pitch_ill_posed()
     m = metrics.get(SIM_ADAPTIVE)
-    adaptive_ok = bool(m and m["status"] == "completed")
-    return Claim(
+    status = m["status"] if m else "not run"
+    return _claim(
         "PPC is ill-posed when the pitch reaches pi/2, the adaptive law is not",
-        f"PPC with pitch amplitude pi/6: {'refused' if refused else 'accepted'} ({msg}); adaptive with "
-        f"pi/6: {m['status'] if m else 'not run'}",
-        refused and adaptive_ok,
-        "",
+        f"PPC with pitch amplitude pi/6: {'refused' if refused else 'accepted'} ({msg}); adaptive with pi/6: {status}",
+        [
+            _Test(refused, "check refuses the PPC", "check accepts the PPC"),
+            _Test(status == "completed", "the adaptive run completed", f"the adaptive run: {status}"),
+        ],
     )
 
 
 def _experiment_adaptive_claim(m: dict) -> Claim:
-    within = m["torque_ratio_max"] <= 1.0
-    return Claim(
+    p_max = m["max_position_error_m"]
+    return _claim(
         "Experiment (adaptive): errors converge, torques within the motor limits",
-        f"max / last-10% position error {m['max_position_error_m']:.3g} / "
+        f"max / last-10% position error {p_max:.3g} / "
         f"{_g(m['steady_position_error_m'])} m; max |tau_cmd|/limit {m['torque_ratio_max']:.3g}" + _stop_text(m),
-        within and m["status"] == "completed" and m["steady_position_error_m"] <= 0.5 * m["max_position_error_m"],
+        [
+            _completed(m),
+            _at_most(m["steady_position_error_m"], 0.5 * p_max, "last-10% position error", "m", " (half the worst)"),
+            _at_most(m["torque_ratio_max"], 1.0, "max |tau_cmd|/limit"),
+        ],
         "our planar model of the WidowX arms, 120 Hz control",
     )
 
 
 def _experiment_ppc_claim(m: dict) -> Claim:
-    within = m["torque_ratio_max"] <= 1.0
-    return Claim(
+    return _claim(
         "Experiment (PPC): errors inside the funnels, torques within the motor limits",
         f"max |e|/rho pose {_g(m.get('funnel_ratio_max'))}, velocity {_g(m.get('velocity_funnel_ratio_max'))}; "
         f"max |tau_cmd|/limit {m['torque_ratio_max']:.3g} over {m['sim_time_s']:.3g} s" + _stop_text(m),
-        _inside_funnels(m) and within,
+        [*_funnel_tests(m), _at_most(m["torque_ratio_max"], 1.0, "max |tau_cmd|/limit")],
         "our planar model of the WidowX arms, 120 Hz control",
     )
 
