@@ -341,6 +341,26 @@ def test_real_planar_run_through_hdf5(tmp_path):
     np.testing.assert_array_equal(ax_eps.get_lines()[0].get_ydata(), r.agents[0].controller["e_zeta"][:, 2])
     assert len([ln for ln in ax_v.get_lines() if ln.get_gid() == "agent0"]) == 3
     assert len([ln for ln in ax_v.get_lines() if ln.get_gid() == "agent1"]) == 3  # every agent drawn
+    # Only what the planar task (x, z, pitch) moves: no flat y, roll or yaw, y-force or x/z-moment panel,
+    # in every family, the generic one included.
+    assert r.attrs["task_coordinates"] == "x,z,pitch"
+    ax_p = visible_axes(viz.make_adaptive_figures(r)["errors"])[0]
+    assert [ln.get_label() for ln in ax_p.get_lines() if ln.get_gid() == "agent0"] == ["$e_{p,x}$", "$e_{p,z}$"]
+    titles = [ax.get_title() for ax in visible_axes(viz.make_generic_figures(r)["pose"])]
+    assert titles == [
+        "(a) position $x$",
+        r"(b) pitch $\theta$",
+        "(c) position $z$",
+        "(d) position error",
+        "(e) orientation error",
+    ]
+    wrench = visible_axes(viz.make_internal_wrench_figure(r))
+    forces, moments = wrench[:2], wrench[2:]
+    assert all(
+        [ln.get_label() for ln in ax.get_lines()] == [f"$f_{{int,{i},x}}$", f"$f_{{int,{i},z}}$"]
+        for i, ax in enumerate(forces)
+    )
+    assert all([ln.get_label() for ln in ax.get_lines()] == [f"$m_{{int,{i},y}}$"] for i, ax in enumerate(moments))
 
 
 def test_no_pyplot_and_no_printing(tmp_path):

@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import Any
@@ -44,19 +45,30 @@ def _err(msg: str) -> int:
 
 
 class Progress:
-    """A progress bar with elapsed time and ETA on a terminal (stderr, ``rich``); silent otherwise.
+    """A progress bar with elapsed time and ETA on a terminal (stderr, ``rich``); off a terminal,
+    with ``lines``, one line per tenth done (``LABEL: 30 % (elapsed 41 s)``), else silent.
 
-    Called with the simulated fraction (0..1); :meth:`close` ends the bar
+    Called with the fraction done (0..1); :meth:`close` ends the bar
     (also when the run stops early or is interrupted).
     """
 
-    def __init__(self, label: str, enabled: bool = True):
+    def __init__(self, label: str, enabled: bool = True, lines: bool = False):
         self.label = label
         self.tty = enabled and sys.stderr.isatty()
+        self.lines = enabled and lines and not self.tty
         self._bar: Any = None  # rich.progress.Progress, imported on the first call on a terminal
         self._task: Any = None
+        self._tenths = 0
+        self._start = time.monotonic()
 
     def __call__(self, frac: float) -> None:
+        if self.lines:
+            tenths = int(min(max(frac, 0.0), 1.0) * 10 + 1e-9)
+            if tenths > self._tenths:
+                self._tenths = tenths
+                elapsed = time.monotonic() - self._start
+                print(f"{self.label}: {10 * tenths} % (elapsed {elapsed:.0f} s)", file=sys.stderr, flush=True)
+            return
         if not self.tty:
             return
         if self._bar is None:
@@ -456,8 +468,8 @@ def cmd_clean(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    from .app.visualize import plot_result
     from .io.results import SimulationResult
-    from .viz.generic import generic_figures
 
     path = Path(args.results)
     if not path.is_file():
@@ -472,7 +484,7 @@ def cmd_plot(args) -> int:
     # plot adds its figures to the folder: it replaces only the files it drew there before
     staging = prepare_output(out, overwrite=True)
     try:
-        files = generic_figures(res, staging.path, "result")
+        files = plot_result(res, staging.path, path)  # the run's own set, under its own names
         commit_output(staging)
     except BaseException:
         discard_output(staging)
@@ -515,9 +527,13 @@ def cmd_animate(args) -> int:
         elevation=args.elevation,
         distance=args.distance,
     )
-    bar = Progress(Path(args.output).name, enabled=not args.verbose)
+    bar = Progress(Path(args.output).name, enabled=not args.verbose, lines=True)
+
+    def stage(line: str) -> None:
+        print(f"animate: {line}", file=sys.stderr, flush=True)
+
     try:
-        path, n = animate_result(args.results, args.output, opts, overwrite=args.overwrite, progress=bar)
+        path, n = animate_result(args.results, args.output, opts, overwrite=args.overwrite, progress=bar, stage=stage)
     finally:
         bar.close()
     print(f"{path} ({n} frames at {_num(args.fps, digits=3)} fps, {path.stat().st_size / 1e6:.2f} MB)")

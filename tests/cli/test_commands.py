@@ -76,9 +76,13 @@ def test_run_writes_results_metrics_and_figures(base_text, write, tmp_path, caps
     assert "tiny" in r.scenario
     pngs = sorted(p.stem for p in (out / "figures").glob("*.png"))
     assert pngs and pngs == sorted(p.stem for p in (out / "figures").glob("*.pdf"))
-    # plot re-draws from the file
+    # plot redraws the run's own set from the file, under the same names, and nothing beside it
+    own = sorted(p.name for p in (out / "figures").iterdir())
+    assert own and all(n.startswith("tiny_") for n in own)
     assert main(["plot", str(out / "results.h5"), "--out", str(tmp_path / "fig")]) == 0
-    assert any(p.suffix == ".png" for p in (tmp_path / "fig").iterdir())
+    assert sorted(p.name for p in (tmp_path / "fig").iterdir() if not p.name.startswith(".")) == own
+    assert main(["plot", str(out / "results.h5")]) == 0  # into the run's own figures/: replaced, not doubled
+    assert sorted(p.name for p in (out / "figures").iterdir() if not p.name.startswith(".")) == own
     # --duration overrides the scenario; with --overwrite a run into an existing folder replaces its files
     assert main(["run", str(write(base_text)), "--out", str(out), "--duration", "0.02", "--overwrite"]) == 0
     assert json.loads((out / "metrics.json").read_text())["sim_time_s"] == pytest.approx(0.02, abs=1e-3)

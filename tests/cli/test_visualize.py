@@ -111,6 +111,12 @@ def test_animation_shows_the_arms_moving(fmt, short_run, tmp_path, capsys):
     # 0.2 s shown at half speed, 50 frames per s of video: 0.2 / (0.5 / 50) + 1 = 21 frames
     assert frames.shape == (21, 120, 160, 3), frames.shape
     assert f"{len(frames)} frames" in stdout
+    # off a terminal: one line per stage, then one per tenth of the frames rendered (no silence)
+    stages = [l.split(" ", 2)[1] for l in err.splitlines() if l.startswith("animate: ")]
+    assert stages == ["read", "rendering"], err
+    assert "rendering 21 frames (160x120" in err
+    tenths = [int(l.split(": ")[1].split(" %")[0]) for l in err.splitlines() if l.startswith(f"{out.name}: ")]
+    assert tenths == list(range(10, 101, 10)), err
     for fr in (frames[0], frames[-1]):
         assert fr.std() > 10  # not blank
         assert 0.02 < _foreground(fr) < 0.6  # arms and object stand out from the sky

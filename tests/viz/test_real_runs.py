@@ -89,7 +89,11 @@ def test_internal_wrench_figure_draws_the_results_internal_wrench(stopped):
         for row, unit in ((0, "[N]"), (1, "[N m]")):
             ax = axs[row, i]
             assert ax.get_ylabel().endswith(unit) and f"agent {i}" in ax.get_title()
-            for c, ln in enumerate(ln for ln in ax.get_lines() if ln.get_gid() == f"agent{i}"):
+            lines = [ln for ln in ax.get_lines() if ln.get_gid() == f"agent{i}"]
+            # the planar task's components only: forces along x and z, the moment about y
+            assert [ln.get_label()[-3] for ln in lines] == (["x", "z"] if row == 0 else ["y"])
+            for ln in lines:
+                c = "xyz".index(ln.get_label()[-3])
                 np.testing.assert_array_equal(ln.get_ydata(), r.internal_wrench[:, 6 * i + 3 * row + c])
 
 

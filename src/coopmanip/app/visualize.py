@@ -1,5 +1,5 @@
-"""Looking at a scenario or a run: the MuJoCo scene as MJCF (``export-mjcf``) and rendered
-animations of a results file (``animate``).
+"""Looking at a scenario or a run: the MuJoCo scene as MJCF (``export-mjcf``), rendered
+animations of a results file (``animate``) and its figures redrawn (``plot``).
 
 Both build the scene exactly as the MuJoCo backend does
 (:func:`~coopmanip.sim.engines.mujoco_engine_scene`: the same
@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from ..errors import InputError
 from ..io.outputs import BadInput, atomic_write
 from ..io.results import SimulationResult
 from ..sim.engines import mujoco_engine_scene
@@ -34,7 +35,7 @@ from .scenario import Scenario, ScenarioError, parse_scenario
 if TYPE_CHECKING:  # imported when called, as export-mjcf needs no renderer
     from ..viz.animate import AnimationOptions
 
-__all__ = ["MjcfExport", "scene_of", "export_mjcf", "animate_result", "write_stl"]
+__all__ = ["MjcfExport", "scene_of", "export_mjcf", "animate_result", "plot_result", "write_stl"]
 
 log = logging.getLogger(__name__)
 
@@ -187,15 +188,19 @@ def animate_result(
     opts: AnimationOptions,
     overwrite: bool = False,
     progress: Callable[[float], None] | None = None,
+    stage: Callable[[str], None] | None = None,
 ) -> tuple[Path, int]:
     """Render ``results`` (a results.h5) into ``out`` (.mp4 or .gif) with ``opts``; returns the
     path and the number of frames written (a held stop included).
 
     The scene is rebuilt from the scenario text stored in the file (the same
-    arms, grasps and object as the run), whatever engine ran it.
+    arms, grasps and object as the run), whatever engine ran it. ``stage`` is
+    called with one line per stage once the input is accepted (the scene, then
+    rendering and encoding); ``progress`` with the fraction of frames rendered.
     """
     from ..viz.animate import AnimationError, frame_times, render_frames, write_animation
 
+    say = stage or (lambda line: None)
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".mp4", ".gif"):
@@ -206,15 +211,48 @@ def animate_result(
         raise BadInput(f"-o {out}: folder {out.parent} does not exist; create it first")
     opts.validate(suffix)
     res = load_results(results)
+    n = len(frame_times(res, opts))  # (refuses a --t0 / --t1 outside the run before any work)
+    scn, setup = _scenario_of(res, results)
+    say(f"read {results}: {scn.name}, {res.time[-1]:.3g} s logged; building its MuJoCo scene")
+    # Rendering needs the geometry only: joint friction MuJoCo cannot model (Coulomb, stick-slip)
+    # is dropped here instead of refusing the result (the logged states are the run's own).
+    plant = dataclasses.replace(setup.plant, coulomb=np.zeros_like(setup.plant.coulomb), static_friction=None)
+    scene = mujoco_engine_scene(plant, setup.config, visual=True)
+    log.info("animate: %d frames of %s", n, results)
+    w, h = opts.size
+    say(f"rendering {n} frames ({w}x{h}, offscreen MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}) into {out}")
+    return write_animation(render_frames(scene, setup.plant, res, opts, progress), out, opts.fps)
+
+
+def _scenario_of(res: SimulationResult, results: str | os.PathLike) -> tuple[Scenario, RunSetup]:
+    """The scenario stored in a results file, built (the same arms, grasps and object as the run)."""
     if not res.scenario:
         raise BadInput(f"{results}: the file holds no scenario text; run the scenario again with coopmanip run")
     scn = parse_scenario(res.scenario, f"{results} (scenario)")
     setup = build_run(scn, res.scenario)
     if len(res.agents) != setup.plant.n_agents:
         raise BadInput(f"{results}: {len(res.agents)} agents logged but the scenario has {setup.plant.n_agents}")
-    # Rendering needs the geometry only: joint friction MuJoCo cannot model (Coulomb, stick-slip)
-    # is dropped here instead of refusing the result (the logged states are the run's own).
-    plant = dataclasses.replace(setup.plant, coulomb=np.zeros_like(setup.plant.coulomb), static_friction=None)
-    scene = mujoco_engine_scene(plant, setup.config, visual=True)
-    log.info("animate: %d frames of %s", len(frame_times(res, opts)), results)
-    return write_animation(render_frames(scene, setup.plant, res, opts, progress), out, opts.fps)
+    return scn, setup
+
+
+def plot_result(res: SimulationResult, outdir: str | os.PathLike, results: str | os.PathLike = "results") -> list[Path]:
+    """Redraw a run's own figure set from its results file into ``outdir``: the figures ``coopmanip
+    run`` drew (the scenario's ``outputs.figures`` family, named ``<scenario>_<figure>``, the true
+    parameters of adaptive runs), from the scenario stored in the file. A file without a scenario
+    text (or one that no longer builds) gets the generic set, named ``result_<figure>``, with a
+    warning in the log. Returns the paths written."""
+    from ..viz import generic_figures, scenario_figures
+
+    try:
+        scn, setup = _scenario_of(res, results)
+    except InputError as e:
+        log.warning("%s: drawing the generic figures (%s)", results, e.problems[0])
+        return generic_figures(res, outdir, "result")
+    return scenario_figures(
+        res,
+        outdir,
+        name=scn.name,
+        family=scn.outputs.figures,
+        controller=scn.controller.kind,
+        true_params=setup.true_params,
+    )

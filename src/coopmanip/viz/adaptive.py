@@ -62,14 +62,16 @@ def _column(key: str, j: int) -> Callable[[dict], np.ndarray]:
     return lambda c: c[key][:, j]
 
 
-def _adaptive_error_figure(result: SimulationResult, agent: int | None, planar_view: bool, title: str) -> Figure:
-    """Pose and velocity errors of ``agent``, or of every agent (``None``: one line style per agent)."""
+def _adaptive_error_figure(result: SimulationResult, agent: int | None, title: str) -> Figure:
+    """Pose and velocity errors of ``agent``, or of every agent (``None``: one line style per agent).
+    A planar task (3 coordinates ``x, z, pitch``) shows ``e_p`` along x and z and the quaternion's y
+    part: the components it moves (the others stay 0)."""
     agents = _agents_with(result, agent, _ADAPTIVE_KEYS)
     ctrls = {i: _ctrl(result, i, _ADAPTIVE_KEYS) for i in agents}
     t = np.asarray(result.time, dtype=float)
     k = ctrls[agents[0]]["e_vf"].shape[1]
-    _, _, vnames, vunits = _result_coordinates(result, k)
-    planar = planar_view and k == 3
+    pnames, _, vnames, vunits = _result_coordinates(result, k)
+    planar = pnames == ["x", "z", r"\theta"]
     colors = [f"C{j}" for j in range(10)]
     comps = [0, 2] if planar else [0, 1, 2]
     eps_label = r"$e_{\varepsilon,y}$" if planar else r"$\|e_\varepsilon\|$"
@@ -242,7 +244,7 @@ def make_adaptive_figures(
     """
     return {
         "errors": _adaptive_error_figure(
-            result, agent, False, f"Adaptive quaternion control: pose and velocity errors ({_who(agent)})"
+            result, agent, f"Adaptive quaternion control: pose and velocity errors ({_who(agent)})"
         ),
         "adaptation": _adaptation_figure(result, true_params, "Adaptive quaternion control: adaptation", False),
         "torques": _torque_figure(result, "Adaptive quaternion control: joint torques", torque),

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..io.results import SimulationResult
 
-__all__ = ["task_coordinates"]
+__all__ = ["PoseAxes", "pose_axes", "task_coordinates"]
 
 _ADAPTIVE_KEYS = ("e_p", "e_zeta", "e_vf")
 _PPC_KEYS = ("e_s", "rho_s", "e_v", "rho_v")
@@ -147,3 +148,28 @@ def _joint_info(result: SimulationResult, agent: int) -> tuple[list[str], np.nda
     bad = ~(hi > lo)
     lo[bad], hi[bad] = np.nan, np.nan
     return names, lo, hi
+
+
+@dataclass(frozen=True)
+class PoseAxes:
+    """The world axes a run's task moves the object along (``positions``: 0, 1, 2 for x, y, z) and
+    turns it about (``angles``: 0, 1, 2 for roll, pitch, yaw; for wrenches, the moment axes)."""
+
+    positions: tuple[int, ...] = (0, 1, 2)
+    angles: tuple[int, ...] = (0, 1, 2)
+
+
+def pose_axes(result: SimulationResult) -> PoseAxes:
+    """The pose coordinates of ``result.attrs["task_coordinates"]`` (a planar run's ``x, z, pitch``:
+    positions x and z, the angle pitch about y); all six when the attribute is missing or names a
+    coordinate that is not a world axis. Figures draw only these: the others stay exactly constant
+    (a planar chain cannot leave its plane)."""
+    names = result.attrs.get("task_coordinates")
+    if not names:
+        return PoseAxes()
+    parts = [(s.decode() if isinstance(s, bytes) else str(s)).strip().lower() for s in str(names).split(",")]
+    pos = tuple(i for i, n in enumerate(("x", "y", "z")) if n in parts)
+    ang = tuple(i for i, n in enumerate(("roll", "pitch", "yaw")) if n in parts)
+    if len(pos) + len(ang) != len(parts):
+        return PoseAxes()
+    return PoseAxes(pos, ang)

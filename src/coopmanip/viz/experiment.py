@@ -47,7 +47,7 @@ def make_experiment_figures(
     if controller == "adaptive":
         return {
             "errors": _adaptive_error_figure(
-                result, agent, True, f"Experiment, adaptive control: pose and velocity errors ({_who(agent)})"
+                result, agent, f"Experiment, adaptive control: pose and velocity errors ({_who(agent)})"
             ),
             "adaptation": _adaptation_figure(
                 result, true_params, "Experiment, adaptive control: adaptation signals", True

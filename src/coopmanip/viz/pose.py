@@ -5,7 +5,9 @@ world axis; right column: the orientation as roll-pitch-yaw angles [rad] of
 ``R_WO`` and ``R_d`` (``R = Rz(psi) Ry(theta) Rx(phi)``, world frame,
 unwrapped over time); bottom row: the position error ``|p_O - p_d|`` [m] and
 the orientation error angle of ``R_d^T R_O`` [rad]. A coordinate that stays
-constant (e.g. ``y`` of a planar run) gets a +-1 mm (or mrad) range.
+constant gets a +-1 mm (or mrad) range. Only the coordinates the run's task
+controls are drawn (:func:`~coopmanip.viz.data.pose_axes`: a planar run's
+``x``, ``z`` and pitch).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from matplotlib.figure import Figure
 
 from ..conventions import rotation_angle_between
 from ..io.results import SimulationResult
+from .data import pose_axes
 from .markers import TIME_LABEL, mark_figure
 from .style import _MAIN_COLOR, _figure, _finite_range, _legend_right, _lines, _status_note
 
@@ -46,6 +49,27 @@ def _fixed_range(ax, *ys, half: float = 1e-3) -> None:
         ax.set_ylim(mid - half, mid + half)
 
 
+def _pose_panel(
+    ax, t: np.ndarray, j: int, angle: bool, series: tuple[np.ndarray, np.ndarray], desired: bool, letter: str
+) -> None:
+    """World axis ``j``'s position (m) or roll-pitch-yaw angle ``j`` (rad) of the object (``series[0]``)
+    and of the desired pose (``series[1]``, drawn when ``desired``)."""
+    actual, wanted = series
+    sym = (r"\phi", r"\theta", r"\psi")[j] if angle else "xyz"[j]
+    if angle:
+        labels, unit = (f"${sym}_O$ (object)", f"${sym}_d$ (desired)"), "rad"
+        title = f"({letter}) {('roll', 'pitch', 'yaw')[j]} ${sym}$"
+    else:
+        labels, unit = (f"$p_{{O,{sym}}}$ (object)", f"$p_{{d,{sym}}}$ (desired)"), "m"
+        title = f"({letter}) position ${sym}$"
+    _lines(ax, t, actual[:, j], [labels[0]], color=_MAIN_COLOR, lw=1.2)
+    if desired:
+        _lines(ax, t, wanted[:, j], [labels[1]], **_DESIRED)
+    _fixed_range(ax, actual[:, j], wanted[:, j])
+    ax.set_ylabel(f"${sym}$ [{unit}]")
+    ax.set_title(title, fontsize=9)
+
+
 def make_pose_figure(result: SimulationResult) -> Figure:
     """Object position and orientation against the desired ones, and the pose errors, with event markers."""
     t = np.asarray(result.time, dtype=float)
@@ -54,31 +78,25 @@ def make_pose_figure(result: SimulationResult) -> Figure:
     zo, zd = np.asarray(result.object_quat_wxyz, float)[:n], np.asarray(result.desired_quat_wxyz, float)[:n]
     has_p, has_q = bool(np.any(np.isfinite(pd))), bool(np.any(np.isfinite(zd)))
     eo, ed = rpy_series(zo), rpy_series(zd)
-    fig, axs = _figure(4, 2, (13, 10.5), f"Object pose: actual and desired ({_status_note(result)})")
+    axes = pose_axes(result)
+    rows = max(len(axes.positions), len(axes.angles))
+    fig, axs = _figure(rows + 1, 2, (13, 2.6 * rows + 2.7), f"Object pose: actual and desired ({_status_note(result)})")
     letters = iter("abcdefgh")
-    for j, (name, ang) in enumerate(zip("xyz", (r"\phi", r"\theta", r"\psi"))):
-        ax = axs[j, 0]
-        _lines(ax, t, p[:, j], [f"$p_{{O,{name}}}$ (object)"], color=_MAIN_COLOR, lw=1.2)
-        if has_p:
-            _lines(ax, t, pd[:, j], [f"$p_{{d,{name}}}$ (desired)"], **_DESIRED)
-        _fixed_range(ax, p[:, j], pd[:, j])
-        ax.set_ylabel(f"${name}$ [m]")
-        ax.set_title(f"({next(letters)}) position ${name}$", fontsize=9)
-        ax = axs[j, 1]
-        _lines(ax, t, eo[:, j], [f"${ang}_O$ (object)"], color=_MAIN_COLOR, lw=1.2)
-        if has_q:
-            _lines(ax, t, ed[:, j], [f"${ang}_d$ (desired)"], **_DESIRED)
-        _fixed_range(ax, eo[:, j], ed[:, j])
-        ax.set_ylabel(f"${ang}$ [rad]")
-        ax.set_title(f"({next(letters)}) {('roll', 'pitch', 'yaw')[j]} ${ang}$", fontsize=9)
-    ax = axs[3, 0]
+    for r in range(rows):
+        for col, which in ((0, axes.positions), (1, axes.angles)):
+            if r < len(which):
+                series = (eo, ed) if col else (p, pd)
+                _pose_panel(axs[r, col], t, which[r], col == 1, series, has_q if col else has_p, next(letters))
+            else:
+                axs[r, col].set_visible(False)
+    ax = axs[rows, 0]
     if has_p:
         _lines(ax, t, np.linalg.norm(p - pd, axis=1), [r"$\|p_O - p_d\|$"], color=_MAIN_COLOR, lw=1.2)
     else:
         ax.plot([], [], label="(no desired position)")
     ax.set_ylabel("position error [m]")
     ax.set_title(f"({next(letters)}) position error", fontsize=9)
-    ax = axs[3, 1]
+    ax = axs[rows, 1]
     if has_q:
         ang_err = rotation_angle_between(zd, zo)
         ang_err[~(np.isfinite(zd).all(axis=1) & np.isfinite(zo).all(axis=1))] = np.nan  # a gap, not 0
@@ -88,9 +106,9 @@ def make_pose_figure(result: SimulationResult) -> Figure:
     ax.set_ylabel("orientation error [rad]")
     ax.set_title(f"({next(letters)}) orientation error", fontsize=9)
     if not (has_p or has_q):
-        for ax in axs[3]:
+        for ax in axs[rows]:
             ax.text(0.5, 0.5, "no desired trajectory in this result", transform=ax.transAxes, ha="center")
-    for ax in axs.flat:
+    for ax in (a for a in axs.flat if a.get_visible()):
         ax.set_xlabel(TIME_LABEL)
         ax.grid(True, alpha=0.3)
         _legend_right(ax)

@@ -4,14 +4,18 @@
 load distribution: per agent, a force [N] and a moment [N m] at its grasp
 point ``E_i``, world axes. One column per agent, forces on top, moments
 below; the panel titles give the RMS of each agent's internal force and moment.
+Only the components along the task's axes are drawn (a planar run: the forces
+along x and z, the moment about y; the others are exactly 0).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from ..io.results import SimulationResult
+from .data import pose_axes
 from .markers import TIME_LABEL, mark_figure
 from .style import _figure, _lines, _status_note
 
@@ -32,20 +36,25 @@ def make_internal_wrench_figure(result: SimulationResult) -> Figure:
         2, N, (max(9.0, 4.5 * N), 6.6), f"Internal wrench at the grasp points, world axes\n({_status_note(result)})"
     )
     letters = iter("abcdefghijklmnopqrstuvwxyz")
-    for row, (what, sym, unit, cols) in enumerate(
-        (("force", "f", "N", slice(0, 3)), ("moment", "m", "N m", slice(3, 6)))
+    axes = pose_axes(result)  # a planar run: forces along x and z, the moment about y
+    colors = {c: f"C{j}" for j, c in enumerate("xyz")}
+    for row, (what, sym, unit, offset, comps) in enumerate(
+        (("force", "f", "N", 0, axes.positions), ("moment", "m", "N m", 3, axes.angles))
     ):
         for i in range(N):
             ax = axs[row, i]
-            w = W[:, 6 * i : 6 * i + 6][:, cols] if W.shape[1] >= 6 * (i + 1) else np.full((len(t), 3), np.nan)
-            labels = [f"${sym}_{{int,{i},{c}}}$" for c in "xyz"]
-            _lines(ax, t, w, labels, lw=1.0, gid=f"agent{i}")
+            cols = [6 * i + offset + c for c in comps]
+            w = W[:, cols] if W.shape[1] >= 6 * (i + 1) else np.full((len(t), len(cols)), np.nan)
+            names = ["xyz"[c] for c in comps]
+            labels = [f"${sym}_{{int,{i},{c}}}$" for c in names]
+            _lines(ax, t, w, labels, styles=[{"color": colors[c]} for c in names], lw=1.0, gid=f"agent{i}")
             letter = next(letters) if N * 2 <= 26 else ""
             head = f"({letter}) " if letter else ""
             ax.set_title(f"{head}agent {i}: internal {what}, rms {_rms(w):.3g} {unit}", fontsize=9)
             ax.set_xlabel(TIME_LABEL)
             ax.set_ylabel(f"${sym}_{{int}}$ [{unit}]")
             ax.grid(True, alpha=0.3)
-    handles = axs[0, 0].get_lines()[:3]
-    fig.legend(handles, ["x component", "y component", "z component"], loc="outside lower center", ncols=3, fontsize=8)
+    shown = sorted({"xyz"[c] for c in axes.positions + axes.angles})
+    handles = [Line2D([], [], color=colors[c], lw=1.0) for c in shown]
+    fig.legend(handles, [f"{c} component" for c in shown], loc="outside lower center", ncols=len(shown), fontsize=8)
     return mark_figure(fig, result.events)
