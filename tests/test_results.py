@@ -8,7 +8,7 @@ import pytest
 
 from coopmanip.control.base import AgentContext
 from coopmanip.control.gravity import GravityCompensation
-from coopmanip.io.results import SimulationResult
+from coopmanip.io.results import COMPRESSION, SimulationResult
 from coopmanip.models.grasp import LoadDistribution
 from coopmanip.sim.config import AgentFailure, SimulationConfig
 from coopmanip.sim.plant import build_plant, consistent_state
@@ -34,8 +34,11 @@ def result(two_planar):
     )
 
 
-def test_round_trip(result, tmp_path):
-    path = result.save(tmp_path / "out" / "results.h5")
+@pytest.mark.parametrize("compression", [COMPRESSION, None, ("lzf", None)])
+def test_round_trip(result, tmp_path, compression):
+    """Bit for bit, whatever the compression: the default, none (the files of earlier versions,
+    which must keep loading) and lzf."""
+    path = result.save(tmp_path / "out" / "results.h5", compression=compression)
     back = SimulationResult.load(path)
     for name in (
         "time",
@@ -91,6 +94,11 @@ def test_layout_is_the_documented_one(result, tmp_path):
         for a in ("robot", "ee_frame", "base_position", "base_quat_wxyz", "grasp_position", "grasp_quat_wxyz"):
             assert a in f["agents/0"].attrs
         assert f["agents/0"].attrs["robot"] == "planar_widowx"
+        # every non-empty array compressed (gzip after the byte shuffle), one column per chunk
+        for ds in ("time", "agents/0/q", "internal_wrench", "agents/1/controller/u"):
+            d = f[ds]
+            assert (d.compression, d.compression_opts, d.shuffle) == ("gzip", 1, True), ds
+            assert d.chunks == (T,) + (1,) * (d.ndim - 1), ds
 
 
 def test_interrupted_save_leaves_no_file(result, tmp_path, monkeypatch):

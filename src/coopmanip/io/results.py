@@ -41,7 +41,34 @@ import numpy as np
 
 from .outputs import atomic_write
 
-__all__ = ["Event", "AgentRecord", "SimulationResult"]
+__all__ = ["Event", "AgentRecord", "SimulationResult", "COMPRESSION", "Compression"]
+
+#: How :meth:`SimulationResult.save` compresses the arrays: an HDF5 filter and its option (the
+#: gzip level), after the byte shuffle, one column per chunk. Measured on the reproduction's
+#: runs (benchmarks/results_compression.py): gzip 1 keeps 0.55 (two WidowX, 70 s) to 0.76
+#: (four UR5) of the uncompressed size, within 1 % of gzip 9, and writes the 19 MB four-UR5
+#: adaptive run in 0.3 s (+0.28 s), read back in +0.05 s; lzf is 1.3x faster to write but 4-7 %
+#: larger, and only h5py reads it, while gzip is a standard HDF5 filter (MATLAB, HDF5 tools).
+Compression = tuple[str, int | None] | None
+COMPRESSION: Compression = ("gzip", 1)
+
+
+#: Samples per chunk along time (a chunk of 8-byte numbers: 512 kB, within h5py's 1 MB chunk cache).
+CHUNK_SAMPLES = 65536
+
+
+def _put(f, name: str, value, compression: Compression) -> None:
+    """``f[name] = value`` with ``compression`` for a non-empty numeric array, chunked one column
+    at a time along time (a column's successive samples share their high bytes, which the byte
+    shuffle lines up: 0.61 of the size against 0.67 for h5py's automatic chunks on the adaptive
+    estimates), byte-shuffled; scalars, empty arrays and text as they are (filters need chunks)."""
+    a = np.asarray(value)
+    if compression is None or a.ndim == 0 or a.size == 0 or a.dtype.kind not in "fiub":
+        f[name] = a
+        return
+    kind, opts = compression
+    chunks = (min(a.shape[0], CHUNK_SAMPLES),) + (1,) * (a.ndim - 1)
+    f.create_dataset(name, data=a, chunks=chunks, compression=kind, compression_opts=opts, shuffle=True)
 
 
 @dataclass(frozen=True)
@@ -110,8 +137,14 @@ class SimulationResult:
 
     # --- persistence ---------------------------------------------------------
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the HDF5 file atomically (:func:`~coopmanip.io.outputs.atomic_write`)."""
+    def save(self, path: str | os.PathLike, compression: Compression = COMPRESSION) -> Path:
+        """Write the HDF5 file atomically (:func:`~coopmanip.io.outputs.atomic_write`).
+
+        ``compression``: the filter of every array dataset (:data:`COMPRESSION`, measured in
+        ``benchmarks/results_compression.py``); ``None`` writes them contiguous. Readers need
+        nothing: HDF5 undoes the filters (gzip is one of its standard filters, so MATLAB's
+        ``h5read``, h5py or HDF5 itself read the file).
+        """
         import h5py
         import pinocchio as pin
 
@@ -120,6 +153,10 @@ class SimulationResult:
         path = Path(path)
         with atomic_write(path) as tmp:
             with h5py.File(tmp, "w") as f:
+
+                def put(name: str, value) -> None:
+                    _put(f, name, value, compression)
+
                 f.attrs["scenario"] = self.scenario
                 f.attrs["coopmanip_version"] = __version__
                 f.attrs["pin_version"] = pin.__version__
@@ -129,23 +166,26 @@ class SimulationResult:
                 for k, v in self.attrs.items():
                     if k not in ("created",):
                         f.attrs[k] = v
-                f["time"] = self.time
-                f["object/position"] = self.object_position
-                f["object/quat_wxyz"] = self.object_quat_wxyz
-                f["object/twist"] = self.object_twist
-                f["desired/position"] = self.desired_position
-                f["desired/quat_wxyz"] = self.desired_quat_wxyz
-                f["desired/twist"] = self.desired_twist
-                f["internal_wrench"] = self.internal_wrench
-                f["constraint_residual"] = self.constraint_residual
+                for name, v in (
+                    ("time", self.time),
+                    ("object/position", self.object_position),
+                    ("object/quat_wxyz", self.object_quat_wxyz),
+                    ("object/twist", self.object_twist),
+                    ("desired/position", self.desired_position),
+                    ("desired/quat_wxyz", self.desired_quat_wxyz),
+                    ("desired/twist", self.desired_twist),
+                    ("internal_wrench", self.internal_wrench),
+                    ("constraint_residual", self.constraint_residual),
+                ):
+                    put(name, v)
                 for i, a in enumerate(self.agents):
                     g = f.create_group(f"agents/{i}")
                     for name in ("q", "dq", "tau_cmd", "tau", "wrench"):
-                        g[name] = getattr(a, name)
+                        put(f"agents/{i}/{name}", getattr(a, name))
                     for k, v in a.attrs.items():
                         g.attrs[k] = v
                     for k, v in a.controller.items():
-                        g[f"controller/{k}"] = v
+                        put(f"agents/{i}/controller/{k}", v)
         return path
 
     @staticmethod
