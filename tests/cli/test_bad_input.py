@@ -114,7 +114,7 @@ def test_an_infeasible_m_star_names_the_field_and_a_fix_that_works_here(old, new
 
 
 def test_printed_experiment_puts_the_initial_error_on_the_funnel_boundary(base_text, write, capsys):
-    """The reading notes: x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
+    """The paper's printed x_O(0) = [0.3, 0, 0.15] with the printed trajectory gives |e_z(0)| = rho_z(0) = 0.05."""
     text, _ = scenario_text("paper-exp-ppc")
     text = text.replace("position = [0.3, 0.0, 0.10]", "position = [0.3, 0.0, 0.15]")
     code, _, err = run_cli(capsys, "check", str(write(text)))

@@ -1,5 +1,5 @@
-"""The options of the authors' experiment PPC (control/ppc.py module docstring; reading notes,
-"The authors' experiment PPC, as coded"): xi clipping instead of stopping, the Coulomb friction
+"""The options of the authors' experiment PPC (control/ppc.py module docstring; MatteoMast/widowx,
+windowx_PPC.py at commit 66f629d): xi clipping instead of stopping, the Coulomb friction
 feed-forward and the torque-norm stop, on the planar two-WidowX chain; their refusal by the
 compiled core; the built-in ``authors-exp-ppc`` and its schema.
 

@@ -185,6 +185,25 @@ class RateStudy:
             ]
         )
 
+    @staticmethod
+    def from_dict(d: Mapping) -> RateStudy:
+        """The study of a ``rate_study.json`` (:meth:`to_dict`'s output)."""
+
+        def point(p: Mapping, rate: float) -> RatePoint:
+            keys = ("predicted_exit_s", "simulated_exit_s", "status", "sim_time_s", "duration_s", "stop_quantity")
+            return RatePoint(rate, *(p[k] for k in keys), p["wall_s"])
+
+        cont = d.get("continuous")
+        return RateStudy(
+            d["scenario"],
+            d["duration_s"],
+            tuple(point(p, p["rate_hz"]) for p in d["points"]),
+            tuple((c["rate_hz"], c["predicted_exit_s"]) for c in d["curve"]),
+            d["min_control_rate_hz"],
+            d["exit_axis"],
+            None if cont is None else point(cont, float("inf")),
+        )
+
     def to_dict(self) -> dict:
         """JSON-ready (rates in Hz, times in s; None where there is no exit)."""
         return {

@@ -34,7 +34,7 @@ from .rate_study import (
 from .run import RunOutcome, run
 from .scenario import builtin_scenarios, load_scenario
 
-__all__ = ["reproduce", "ReproduceSummary"]
+__all__ = ["reproduce", "ReproduceSummary", "metrics_row"]
 
 log = logging.getLogger(__name__)
 
@@ -179,14 +179,15 @@ def _rate_study_title(study: RateStudy) -> str:
     )
 
 
-def _metrics_row(name: str, m: dict, wall: float) -> dict[str, str]:
-    """One scenario's row of the report's metrics table (wall time in s)."""
-    return {
+def metrics_row(name: str, m: dict, wall: float | None = None) -> dict[str, str]:
+    """One scenario's row of the report's metrics table from its ``metrics.json`` (wall time in s;
+    None: no wall column, as in the docs' table, whose numbers must not depend on the machine)."""
+    row = {
         "scenario": name,
         "controller": m["controller"],
         "status": m["status"],
         "simulated s": f"{m['sim_time_s']:.3g}",
-        "wall s": f"{wall:.1f}",
+        "wall s": "" if wall is None else f"{wall:.1f}",
         "max pos err m": f"{m.get('max_position_error_m', float('nan')):.3g}",
         "steady pos err m": "-" if m.get("steady_position_error_m") is None else f"{m['steady_position_error_m']:.3g}",
         "max orient err rad": f"{m.get('max_orientation_error_rad', float('nan')):.3g}",
@@ -196,6 +197,9 @@ def _metrics_row(name: str, m: dict, wall: float) -> dict[str, str]:
         else f"{m['velocity_funnel_ratio_max']:.3g}",
         "torque ratio": f"{m.get('torque_ratio_max', float('nan')):.3g}",
     }
+    if wall is None:
+        del row["wall s"]
+    return row
 
 
 def _report_notes(names: Sequence[str], wall_s: float, jobs: int, duration_scale: float) -> list[str]:
@@ -259,7 +263,7 @@ def reproduce(
             figures[_RATE_STUDY_SECTION] = _write_rate_study(staging, study)
             tables[_rate_study_title(study)] = study.table()
         claims = evaluate_claims(results, runs.metrics, figures)
-        rows = [_metrics_row(n, runs.metrics[n], runs.walls[n]) for n in names]
+        rows = [metrics_row(n, runs.metrics[n], runs.walls[n]) for n in names]
         notes = _report_notes(names, time.perf_counter() - t0, jobs, duration_scale)
         _write_claims_json(staging / "claims.json", claims)
         write_report(

@@ -18,7 +18,7 @@ Layout (T samples, N agents, SI units, world frame, twists and wrenches
                                          stacked grasp wrenches for the run's distribution
     /constraint_residual       (T,)      worst grasp error max(|dp| [m], |dR| [rad])
 
-Root attributes: ``scenario`` (resolved scenario text), ``coopmanip_version``,
+Root attributes: ``scenario`` (the scenario file's text as given), ``coopmanip_version``,
 ``pin_version``, ``created`` (ISO 8601 UTC), ``status`` (``completed``,
 ``stopped`` or ``diverged``), ``events`` (JSON list of events). Each
 ``/agents/<i>`` has attributes ``robot``, ``ee_frame``, ``base_position``,
