@@ -73,7 +73,7 @@ def chromium(tmp_path):
     exe = shutil.which("chromium")
     if exe is None:
         pytest.fail(
-            "chromium is not installed: run `make system-deps` (scripts/install-system-deps.sh) "
+            "chromium is not installed: run `make system-deps-test` (scripts/install-system-deps.sh test) "
             "to install Debian's chromium; CI installs it before the tests"
         )
 

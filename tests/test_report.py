@@ -1,5 +1,5 @@
 """The HTML report: one self-contained file, claims marked, text escaped, atomic write,
-and rendered by headless Chromium (which CI installs: ``make system-deps``)."""
+and rendered by headless Chromium (which CI installs: ``make system-deps-test``)."""
 
 import base64
 import re

@@ -107,7 +107,7 @@ def test_stopped_run_writes_results_and_exits_1(base_text, write, tmp_path, caps
 def screenshot(html, tmp_path):
     chromium = shutil.which("chromium")
     if chromium is None:
-        pytest.fail("chromium is not installed: run `make system-deps`; CI installs it before the tests")
+        pytest.fail("chromium is not installed: run `make system-deps-test`; CI installs it before the tests")
     shot = tmp_path / "report.png"
     flags = [
         "--headless",
