@@ -40,7 +40,7 @@ def test_chromium_draws_the_view(view, tmp_path, chromium):
     dom = chromium("--dump-dom", view.resolve().as_uri()).stdout
     status = re.search(r'<pre id="view3d-status"[^>]*>([^<]*)<', dom)
     assert status is not None, dom[-2000:]
-    m = re.fullmatch(r"rendered; animation ([\d.]+) s, (\d+) tracks; errors: \[\]", status.group(1))
+    m = re.fullmatch(r"rendered; animation ([\d.]+) s, (\d+) tracks, (\d+) meshes; errors: \[\]", status.group(1))
     assert m is not None, status.group(1)
     assert float(m.group(1)) == pytest.approx(0.19, abs=0.02)  # the logged 0.2 s (last sample 0.19 s)
     assert int(m.group(2)) == 16  # 14 moving arm shapes, the object and the desired pose
@@ -113,3 +113,35 @@ def test_a_stopped_run_shows_its_stop(tmp_path, chromium):
         rgb = imread(shot)[40:, :540, :3]  # below the caption, left of the controls
         red.append(((rgb[..., 0] > 0.5) & (rgb[..., 1] < 0.35) & (rgb[..., 2] < 0.45)).sum())
     assert red[1] > red[0] + 1000, red  # measured 183 (the x axis) and 3477 px
+
+
+def test_arms_of_one_urdf_share_their_meshes(tmp_path, chromium):
+    """Four UR5: each mesh is in the page once (the other arms' copies are clone commands), the
+    page is about a quarter of one carrying every copy, and Chromium still draws every arm's
+    every shape."""
+    import base64
+
+    import umsgpack
+
+    from coopmanip.models.visual import arm_visuals
+    from coopmanip.viz.view3d import CLONE
+
+    scn, text = load_scenario("paper-sim-adaptive")
+    out = run(scn, tmp_path / "run", text=text, duration=0.01, figures=False, keep_result=True)
+    plant = build_run(scn, text).plant
+    path = write_view3d(tmp_path / "v.html", plant, out.result)
+    page = path.read_text(encoding="utf-8")
+    cmds = [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'^"([A-Za-z0-9+/=]{8,})",?$', page, re.M)]
+    shapes = [arm_visuals(a) for a in plant.arms]
+    meshes = sum(s.kind == "mesh" for s in shapes[0])
+    sets = [c for c in cmds if c["type"] == "set_object" and "/arm" in c["path"]]
+    clones = [c for c in cmds if c["type"] == CLONE]
+    assert len(sets) == len(shapes[0]) and len(clones) == 3 * meshes  # arms 1-3 copy arm 0's meshes
+    assert all(c["from"].startswith("/coopmanip/arm0/") for c in clones)
+    assert path.stat().st_size < 4e6  # each arm with its own copy: 11.3 MB
+
+    dom = chromium("--dump-dom", path.resolve().as_uri()).stdout
+    m = re.search(r"rendered; animation [\d.]+ s, (\d+) tracks, (\d+) meshes; errors: \[\]", dom)
+    assert m is not None, dom[-2000:]
+    # every arm's every shape, the object and the desired pose are meshes of the scene
+    assert int(m.group(2)) >= sum(len(s) for s in shapes) + 2, m.group(0)

@@ -6,7 +6,8 @@ from the PyPI ``meshcat`` package, inlined) plus the scene as meshcat commands
 replayed by ``viewer.handle_command_bytearray`` exactly as meshcat's own static
 export does, but built here without meshcat's ZMQ server (no process, no port).
 
-Shown: the arms' URDF visual shapes (:func:`~coopmanip.models.visual.arm_visuals`),
+Shown: the arms' URDF visual shapes (:func:`~coopmanip.models.visual.arm_visuals`; a
+mesh that several arms share is in the page once, copied by the page's script),
 the object (a box of its size, a 2 cm sphere without one) and the desired pose
 as a translucent green ghost, animated over at most ``max_frames`` logged
 samples (the nearest logged sample, no interpolation between them beyond
@@ -45,6 +46,8 @@ MAX_FRAMES = 300
 OBJECT_COLOR = 0x3070D0
 GHOST_COLOR = 0x20C040
 STOP_COLOR = 0xE01A1A  # coopmanip animate's STOP_RGBA
+#: The page's own command: draw at ``path`` a copy of the object set at ``from`` (a shared mesh).
+CLONE = "coopmanip_clone"
 
 
 def _meshcat() -> None:
@@ -103,12 +106,24 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
     anim = ma.Animation(default_framerate=1)  # key times are simulated seconds
     t0 = float(result.time[ks[0]])
     moving: list[tuple[str, int, int, np.ndarray]] = []  # (path, arm, joint id, placement)
+    first: dict[tuple, str] = {}  # a mesh (its arrays and colour) -> the path that carries it
     for i, arm in enumerate(plant.arms):
         for j, s in enumerate(arm_visuals(arm)):
-            geom, extra = _geometry(s)
-            mat = g.MeshLambertMaterial(color=_hex(s.rgba), opacity=float(s.rgba[3]), transparent=float(s.rgba[3]) < 1)
             path = root.append(f"arm{i}").append(f"{j}_{s.name}")
-            cmds.append(SetObject(geom, mat, path.append("shape")).lower())
+            shape = path.append("shape").lower()  # as set_object names it: "/coopmanip/arm0/..."
+            # Arms of one URDF share their mesh arrays (models.visual): the page carries each mesh
+            # once and the viewer copies it (the "clone" command of view3d_html's script).
+            key = (id(s.vertices), id(s.faces), tuple(np.round(s.rgba, 6))) if s.kind == "mesh" else None
+            if key is not None and key in first:
+                cmds.append({"type": CLONE, "from": first[key], "path": shape})
+                extra = np.eye(4)  # (a mesh is placed as it is)
+            else:
+                geom, extra = _geometry(s)
+                opacity = float(s.rgba[3])
+                mat = g.MeshLambertMaterial(color=_hex(s.rgba), opacity=opacity, transparent=opacity < 1)
+                cmds.append(SetObject(geom, mat, path.append("shape")).lower())
+                if key is not None:
+                    first[key] = shape
             cmds.append(SetTransform(extra, path.append("shape")).lower())
             M = s.placement.homogeneous
             if s.joint == "":
@@ -244,6 +259,14 @@ function b64bytes(s) {{
   for (var i = 0; i < bin.length; i++) out[i] = bin.charCodeAt(i);
   return out;
 }}
+// A shared mesh is sent once: its set_object is kept, and a "{CLONE}" command sets the same
+// object (geometry and material) at another path.
+var shared = {{}}, handle = viewer.handle_command.bind(viewer);
+viewer.handle_command = function (cmd) {{
+  if (cmd.type === "set_object") shared[cmd.path] = cmd;
+  if (cmd.type !== "{CLONE}") return handle(cmd);
+  return handle({{type: "set_object", object: shared[cmd.from].object, path: cmd.path}});
+}};
 commands.forEach(function (c) {{ viewer.handle_command_bytearray(b64bytes(c)); }});
 viewer.controls.target.set({target[0]!r}, {target[1]!r}, {target[2]!r});
 viewer.camera.position.set({eye[0]!r}, {eye[1]!r}, {eye[2]!r});
@@ -264,8 +287,11 @@ viewer.set_dirty();
 // and lists any error the page raised (window.onerror and console.error).
 requestAnimationFrame(function () {{ requestAnimationFrame(function () {{
   var st = document.getElementById("view3d-status");
+  var meshes = 0;
+  viewer.scene.traverse(function (o) {{ if (o.isMesh) meshes++; }});
   st.textContent = "rendered; animation " + viewer.animator.duration.toFixed(3) + " s, " +
-    viewer.animator.actions.length + " tracks; errors: " + JSON.stringify(window.__view3d_errors);
+    viewer.animator.actions.length + " tracks, " + meshes + " meshes; errors: " +
+    JSON.stringify(window.__view3d_errors);
 }}); }});
 </script>
 </body>
