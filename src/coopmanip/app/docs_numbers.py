@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from ..viz.report import verdict
@@ -66,7 +66,7 @@ def numbers_of(out: Path) -> dict:
     return {"metrics": metrics, "claims": claims, "rate_study": study}
 
 
-def _markdown(rows: list[Mapping[str, str]]) -> str:
+def _markdown(rows: Sequence[Mapping[str, object]]) -> str:
     head = list(rows[0])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(str(r[k]).replace("|", "\\|") for k in head) + " |" for r in rows]

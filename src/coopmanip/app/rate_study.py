@@ -190,8 +190,16 @@ class RateStudy:
         """The study of a ``rate_study.json`` (:meth:`to_dict`'s output)."""
 
         def point(p: Mapping, rate: float) -> RatePoint:
-            keys = ("predicted_exit_s", "simulated_exit_s", "status", "sim_time_s", "duration_s", "stop_quantity")
-            return RatePoint(rate, *(p[k] for k in keys), p["wall_s"])
+            return RatePoint(
+                rate,
+                p["predicted_exit_s"],
+                p["simulated_exit_s"],
+                p["status"],
+                p["sim_time_s"],
+                p["duration_s"],
+                p["stop_quantity"],
+                p["wall_s"],
+            )
 
         cont = d.get("continuous")
         return RateStudy(

@@ -153,7 +153,7 @@ def check_centroid_condition(
 
 
 def satisfying_weights(
-    p_EO_O: Sequence[np.ndarray], tol: float = 1e-9, floor: float = 1e-3, mean: float = 1.0
+    p_EO_O: Sequence[np.ndarray] | np.ndarray, tol: float = 1e-9, floor: float = 1e-3, mean: float = 1.0
 ) -> np.ndarray | None:
     """Positive weights m* with ``|sum m*_i p_EO_i| / sum m*_i <= tol`` (m) and the given ``mean``
     (the scale of m* against J* matters to the distribution; keep the one the user gave), written
@@ -189,7 +189,7 @@ def satisfying_weights(
     return None  # (17 digits round-trip: reached only when the condition holds within tol at no precision)
 
 
-def centroid_weights(p_EO_O: Sequence[np.ndarray], floor: float = 1e-3) -> np.ndarray:
+def centroid_weights(p_EO_O: Sequence[np.ndarray] | np.ndarray, floor: float = 1e-3) -> np.ndarray:
     """Weights m* closest to all-ones (least squares) with ``sum m*_i p_EO_i = 0``.
 
     Raises :class:`CentroidConditionError` when no weights above ``floor`` exist,
