@@ -185,12 +185,21 @@ def test_a_module_on_sys_path_and_an_entry_point(law_dir, tmp_path):
     (site / "lab_laws-1.0.dist-info").mkdir(parents=True)
     (site / "lab_laws.py").write_text(textwrap.dedent(LAW))
     (site / "lab_laws-1.0.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: lab-laws\nVersion: 1.0\n")
-    (site / "lab_laws-1.0.dist-info" / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\ndamped = lab_laws:make\n")
+    (site / "lab_laws-1.0.dist-info" / "entry_points.txt").write_text(
+        f"[{ENTRY_POINT_GROUP}]\ndamped = lab_laws:make\n"
+    )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]))
     for factory in ("lab_laws:make", "damped"):
         (tmp_path / "s.toml").write_text(scenario(factory))
-        p = cli("run", tmp_path / "s.toml", "--out", tmp_path / factory.replace(":", "_"), "--no-figures",
-                cwd=tmp_path, env=env)
+        p = cli(
+            "run",
+            tmp_path / "s.toml",
+            "--out",
+            tmp_path / factory.replace(":", "_"),
+            "--no-figures",
+            cwd=tmp_path,
+            env=env,
+        )
         assert p.returncode == 0, p.stderr
     (tmp_path / "s.toml").write_text(scenario("no_such_law"))
     p = cli("check", tmp_path / "s.toml", cwd=tmp_path, env=env)
@@ -253,7 +262,9 @@ def test_the_guard_catches_a_changing_layout():
 
         def __call__(self, t, q, dq):
             self.n += 1
-            return np.zeros(3) if self.n == 1 else __import__("coopmanip").control.ControlOutput(np.zeros(3), {"x": [1.0]})
+            return (
+                np.zeros(3) if self.n == 1 else __import__("coopmanip").control.ControlOutput(np.zeros(3), {"x": [1.0]})
+            )
 
     g = GuardedLaw(Shifty(), "lab:shifty", 0, 3)
     g(0.0, np.zeros(3), np.zeros(3))

@@ -1,7 +1,7 @@
-"""The authors' experiment PPC (control/ppc_authors.py; reading notes, "The authors' experiment
-PPC, as coded"): the paper's law wrapped with xi clipping instead of stopping, the Coulomb
-friction feed-forward and the torque-norm stop, on the planar two-WidowX chain; the
-implementation decision (a Python-only law); the built-in ``authors-exp-ppc`` and its schema.
+"""The authors' experiment PPC (control/ppc_authors.py; MatteoMast/widowx, windowx_PPC.py at commit
+66f629d): the paper's law wrapped with xi clipping instead of stopping, the Coulomb friction
+feed-forward and the torque-norm stop, on the planar two-WidowX chain; the implementation
+decision (a Python-only law); the built-in ``authors-exp-ppc`` and its schema.
 
 Every controller here is called directly at chosen states (no simulation), so each test
 takes well under a second.

@@ -40,9 +40,6 @@ import pytest
 pytest.importorskip("coopmanip_core")
 from coopmanip_core import _laws  # noqa: E402
 
-from coopmanip.sim.compiled import convert  # noqa: E402
-from coopmanip.sim.compiled.laws import compile_controller  # noqa: E402
-
 from coopmanip.control.adaptive import AdaptiveController, AdaptiveGains, PaperDelta  # noqa: E402
 from coopmanip.control.base import AgentContext, ControllerStop  # noqa: E402
 from coopmanip.control.computed_torque import ComputedTorque, ComputedTorqueGains  # noqa: E402
@@ -56,10 +53,11 @@ from coopmanip.models.layouts import four_ur5_box, paper_four_ur5, two_planar_wi
 from coopmanip.models.object import box  # noqa: E402
 from coopmanip.models.task import SPATIAL  # noqa: E402
 from coopmanip.models.trajectory import ConstantPose, EulerSinusoid, paper_simulation_trajectory  # noqa: E402
+from coopmanip.sim.compiled import convert  # noqa: E402
+from coopmanip.sim.compiled.laws import compile_controller  # noqa: E402
 from coopmanip.sim.config import SimulationConfig  # noqa: E402
 from coopmanip.sim.plant import build_plant, consistent_state  # noqa: E402
 from coopmanip.sim.runner import simulate  # noqa: E402
-
 
 RTOL = 1e-12
 T = 1e-3  # control period of every case (s)
@@ -318,7 +316,9 @@ def test_adaptive_random_state_sequence(ur5_box, ur5_paper, name, rng):
         py, cc = adaptive_pair(chain, i, TRAJ_A, N_STATES * T, **ADAPTIVE_CASES[name])
         Q, DQ = random_states(chain, i, N_STATES, rng)
         assert replay(f"adaptive/{name}/{lname}", py, cc, grid(N_STATES), Q, DQ) == N_STATES
-        np.testing.assert_allclose(_laws.state(cc.data)["theta_i"], py.theta_i, rtol=0, atol=RTOL * np.abs(py.theta_i).max())
+        np.testing.assert_allclose(
+            _laws.state(cc.data)["theta_i"], py.theta_i, rtol=0, atol=RTOL * np.abs(py.theta_i).max()
+        )
 
 
 def test_adaptive_sign_tracks_are_exercised(ur5_paper, rng):
