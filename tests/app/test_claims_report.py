@@ -152,6 +152,8 @@ def test_the_internal_forces_criterion_is_not_circular(rng):
     """The claim's criterion, G_M^+ = W G (G^T W G)^-1: the paper's Erhart-Hirche distribution meets
     it to round-off for random grasps and orientations, while Moore-Penrose, another right inverse
     of G^T (so (I - G_M^+ G^T) G_M^+ = 0 too), misses it by O(1) when the weights differ."""
+    import numpy as np
+
     from coopmanip.app.claims import _weighted_pseudo_inverse
     from coopmanip.conventions import matrix_from_rpy
     from coopmanip.models.grasp import LoadDistribution, distribution_matrix, grasp_matrix
