@@ -17,6 +17,7 @@ BUILTIN = [
     "paper-exp-adaptive",
     "paper-exp-ppc",
     "paper-sim-adaptive",
+    "paper-sim-impedance",
     "paper-sim-ppc",
     "paper-sim-ppc-1khz",
     "paper-sim-ppc-earlier",
