@@ -18,12 +18,17 @@ from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
 from . import style
-from .data import _ADAPTIVE_KEYS, _agents_with, _ctrl, _result_coordinates, _units_label, _who
+from .data import ADAPTIVE_KEYS, agent_label, agents_with, controller_internals, result_coordinates, units_label
 from .markers import TIME_LABEL, mark_axes, mark_figure
-from .style import _agent_legend_handles, _agent_style, _figure, _inset_late, _legend_right, _lines
-from .torques import _torque_figure
+from .style import agent_legend_handles, agent_style, inset_late, legend_right, new_figure, plot_lines
+from .torques import torque_figure
 
-__all__ = ["adaptive_figures", "make_adaptive_figures"]
+__all__ = [
+    "adaptation_figure",
+    "adaptive_error_figure",
+    "adaptive_figures",
+    "make_adaptive_figures",
+]
 
 log = logging.getLogger(__name__)
 
@@ -62,15 +67,15 @@ def _column(key: str, j: int) -> Callable[[dict], np.ndarray]:
     return lambda c: c[key][:, j]
 
 
-def _adaptive_error_figure(result: SimulationResult, agent: int | None, title: str) -> Figure:
+def adaptive_error_figure(result: SimulationResult, agent: int | None, title: str) -> Figure:
     """Pose and velocity errors of ``agent``, or of every agent (``None``: one line style per agent).
     A planar task (3 coordinates ``x, z, pitch``) shows ``e_p`` along x and z and the quaternion's y
     part: the components it moves (the others stay 0)."""
-    agents = _agents_with(result, agent, _ADAPTIVE_KEYS)
-    ctrls = {i: _ctrl(result, i, _ADAPTIVE_KEYS) for i in agents}
+    agents = agents_with(result, agent, ADAPTIVE_KEYS)
+    ctrls = {i: controller_internals(result, i, ADAPTIVE_KEYS) for i in agents}
     t = np.asarray(result.time, dtype=float)
     k = ctrls[agents[0]]["e_vf"].shape[1]
-    pnames, _, vnames, vunits = _result_coordinates(result, k)
+    pnames, _, vnames, vunits = result_coordinates(result, k)
     planar = pnames == ["x", "z", r"\theta"]
     colors = [f"C{j}" for j in range(10)]
     comps = [0, 2] if planar else [0, 1, 2]
@@ -99,19 +104,19 @@ def _adaptive_error_figure(result: SimulationResult, agent: int | None, title: s
         ),
         (
             "(d) velocity errors $e_{v_f}(t)$",
-            f"$e_{{v_f}}$ [{_units_label(vunits)}]",
+            f"$e_{{v_f}}$ [{units_label(vunits)}]",
             [(f"$e_{{v_f,{vnames[j]}}}$ [{vunits[j]}]", colors[j % 10], _column("e_vf", j)) for j in range(k)],
         ),
     ]
-    fig, axs = _figure(len(panels), 1, (10, 2.5 * len(panels) + 0.6), title)
+    fig, axs = new_figure(len(panels), 1, (10, 2.5 * len(panels) + 0.6), title)
     for ax, (ttl, ylab, comps_) in zip(axs[:, 0], panels):
         ser = []
         for label, color, get in comps_:
             for i in agents:
                 y = get(ctrls[i])
                 lab = label if i == agents[0] else f"{label} (agent {i})"
-                kw = {"color": color, "ls": _agent_style(i), "label": lab}
-                _lines(ax, t, y, [lab], color=color, ls=_agent_style(i), lw=1.2, gid=f"agent{i}")
+                kw = {"color": color, "ls": agent_style(i), "label": lab}
+                plot_lines(ax, t, y, [lab], color=color, ls=agent_style(i), lw=1.2, gid=f"agent{i}")
                 ser.append((y, kw))
         ax.set_title(ttl, fontsize=9)
         ax.set_ylabel(ylab)
@@ -119,14 +124,14 @@ def _adaptive_error_figure(result: SimulationResult, agent: int | None, title: s
         ax.grid(True, alpha=0.3)
         handles = [ln for ln in ax.get_lines() if ln.get_gid() == f"agent{agents[0]}"]
         if len(agents) > 1:
-            handles += _agent_legend_handles(agents)
-        _legend_right(ax, handles=handles)
+            handles += agent_legend_handles(agents)
+        legend_right(ax, handles=handles)
         mark_axes(ax, result.events)
-        _inset_late(ax, t, ser)
+        inset_late(ax, t, ser)
     return fig
 
 
-def _adaptation_figure(
+def adaptation_figure(
     result: SimulationResult, true_params: Mapping[str, Any] | None, title: str, split_object: bool
 ) -> Figure:
     N = result.n_agents
@@ -135,10 +140,10 @@ def _adaptation_figure(
     idx = [i for i in range(N) if all(k in result.agents[i].controller for k in ("theta_hat", "theta_O_hat"))]
     if not idx:
         raise ValueError("no agent logged the adaptive estimates theta_hat / theta_O_hat")
-    ctrls = {i: _ctrl(result, i, ("theta_hat", "theta_O_hat")) for i in idx}
+    ctrls = {i: controller_internals(result, i, ("theta_hat", "theta_O_hat")) for i in idx}
     has_d = any(ctrls[i].get("d_hat", np.zeros((len(t), 0))).shape[1] > 0 for i in idx)
     panels = (["theta_i", "theta_O"] if split_object else ["theta"]) + (["d"] if has_d else [])
-    fig, axs = _figure(1, len(panels), (6.2 * len(panels), 4.2), title)
+    fig, axs = new_figure(1, len(panels), (6.2 * len(panels), 4.2), title)
     colors = [f"C{j}" for j in range(10)]
     truth = "theta_i" in tp or "theta_O" in tp
 
@@ -150,7 +155,7 @@ def _adaptation_figure(
             for i in idx:
                 true = tp["theta_i"][i] if tp.get("theta_i") is not None else None
                 lab = rf"$\|\hat\vartheta_{i} - \vartheta_{i}\|$" if true is not None else rf"$\|\hat\vartheta_{i}\|$"
-                _lines(
+                plot_lines(
                     ax,
                     t,
                     _error_norm(ctrls[i]["theta_hat"], true),
@@ -167,7 +172,7 @@ def _adaptation_figure(
                     if true is not None
                     else rf"$\|\hat\vartheta_O\|$ (agent {i})"
                 )
-                _lines(
+                plot_lines(
                     ax,
                     t,
                     _error_norm(ctrls[i]["theta_O_hat"], true),
@@ -183,7 +188,7 @@ def _adaptation_figure(
                 if d_i is not None and d_i.shape[1] > 0:
                     true = tp["dbar_i"][i] if tp.get("dbar_i") is not None else None
                     lab = rf"$\|\hat d_{i} - \bar d_{i}\|$" if true is not None else rf"$\|\hat d_{i}\|$"
-                    _lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2, gid=f"agent{i}")
+                    plot_lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2, gid=f"agent{i}")
                 d_O = ctrls[i].get("d_O_hat")
                 if d_O is not None and d_O.shape[1] > 0:
                     true = tp.get("dbar_O")
@@ -192,7 +197,9 @@ def _adaptation_figure(
                         if true is not None
                         else rf"$\|\hat d_O\|$ (agent {i})"
                     )
-                    _lines(ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--", gid=f"agent{i}")
+                    plot_lines(
+                        ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--", gid=f"agent{i}"
+                    )
         what = {
             "theta": r"$\vartheta_i$, $\vartheta_O$",
             "theta_i": r"$\vartheta_i$",
@@ -243,11 +250,11 @@ def make_adaptive_figures(
     every agent, one line style per agent.
     """
     return {
-        "errors": _adaptive_error_figure(
-            result, agent, f"Adaptive quaternion control: pose and velocity errors ({_who(agent)})"
+        "errors": adaptive_error_figure(
+            result, agent, f"Adaptive quaternion control: pose and velocity errors ({agent_label(agent)})"
         ),
-        "adaptation": _adaptation_figure(result, true_params, "Adaptive quaternion control: adaptation", False),
-        "torques": _torque_figure(result, "Adaptive quaternion control: joint torques", torque),
+        "adaptation": adaptation_figure(result, true_params, "Adaptive quaternion control: adaptation", False),
+        "torques": torque_figure(result, "Adaptive quaternion control: joint torques", torque),
     }
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import style
-from .style import _figure
+from .style import new_figure
 
 __all__ = ["make_compare_figure", "compare_figure"]
 
@@ -25,7 +25,7 @@ _FLOOR = 1e-16  # log axes: exact zeros drawn at the floor
 def make_compare_figure(cmp) -> Figure:
     """Four panels against time: object position and orientation differences, grasp force
     and moment differences per agent, and MuJoCo's weld opening with its drift tolerance."""
-    fig, axs = _figure(2, 2, (10.0, 6.5), f"{cmp.scenario}: Pinocchio (rigid welds) against MuJoCo (soft welds)")
+    fig, axs = new_figure(2, 2, (10.0, 6.5), f"{cmp.scenario}: Pinocchio (rigid welds) against MuJoCo (soft welds)")
     t = cmp.time
     agents = [f"agent {i}" for i in range(cmp.force_diff.shape[1])]
     panels = [
@@ -42,7 +42,7 @@ def make_compare_figure(cmp) -> Figure:
         if len(ys) > 1:
             ax.legend(fontsize=7, ncol=2)
     ax = axs[1, 1]
-    ax.semilogy(t, np.maximum(cmp.weld_opening, _FLOOR), lw=1.0, color=style._MAIN_COLOR, label="MuJoCo weld opening")
+    ax.semilogy(t, np.maximum(cmp.weld_opening, _FLOOR), lw=1.0, color=style.MAIN_COLOR, label="MuJoCo weld opening")
     if np.isfinite(cmp.drift_tolerance):
         ax.axhline(cmp.drift_tolerance, color="0.3", ls="--", lw=1.0, label=f"drift_tolerance {cmp.drift_tolerance:g}")
     ax.set_ylabel("constraint residual (m or rad)")

@@ -15,10 +15,23 @@ import numpy as np
 
 from ..io.results import SimulationResult
 
-__all__ = ["PoseAxes", "pose_axes", "task_coordinates"]
+__all__ = [
+    "ADAPTIVE_KEYS",
+    "agent_label",
+    "agents_with",
+    "controller_internals",
+    "first_agent_with",
+    "joint_info",
+    "pose_axes",
+    "PoseAxes",
+    "PPC_KEYS",
+    "result_coordinates",
+    "task_coordinates",
+    "units_label",
+]
 
-_ADAPTIVE_KEYS = ("e_p", "e_zeta", "e_vf")
-_PPC_KEYS = ("e_s", "rho_s", "e_v", "rho_v")
+ADAPTIVE_KEYS = ("e_p", "e_zeta", "e_vf")
+PPC_KEYS = ("e_s", "rho_s", "e_v", "rho_v")
 
 # A name in ``result.attrs["task_coordinates"]`` -> (pose symbol, unit, velocity symbol, unit).
 _COORDINATES = {
@@ -76,17 +89,17 @@ def task_coordinates(
     return [f"c_{j}" for j in range(k)], ["-"] * k, [f"c_{j}" for j in range(k)], ["-"] * k
 
 
-def _result_coordinates(result: SimulationResult, k: int) -> tuple[list[str], list[str], list[str], list[str]]:
+def result_coordinates(result: SimulationResult, k: int) -> tuple[list[str], list[str], list[str], list[str]]:
     """:func:`task_coordinates` of ``result``: its recorded names when present, else the guess from k."""
     return task_coordinates(k, result.attrs.get("task_coordinates"))
 
 
-def _units_label(units: Sequence[str]) -> str:
+def units_label(units: Sequence[str]) -> str:
     u = list(dict.fromkeys(units))
     return " | ".join(u)
 
 
-def _ctrl(result: SimulationResult, agent: int, keys: Sequence[str]) -> dict[str, np.ndarray]:
+def controller_internals(result: SimulationResult, agent: int, keys: Sequence[str]) -> dict[str, np.ndarray]:
     """All controller internals of ``agent`` (trimmed to the time axis); refuses when ``keys`` are missing."""
     if not (0 <= agent < result.n_agents):
         raise ValueError(f"agent {agent} not in the result ({result.n_agents} agents)")
@@ -101,7 +114,7 @@ def _ctrl(result: SimulationResult, agent: int, keys: Sequence[str]) -> dict[str
     return {k: np.asarray(c[k], dtype=float)[:n] for k in c}
 
 
-def _has(result: SimulationResult, keys: Sequence[str]) -> int | None:
+def first_agent_with(result: SimulationResult, keys: Sequence[str]) -> int | None:
     """Index of the first agent whose controller logged all ``keys``, else None."""
     for i, a in enumerate(result.agents):
         if all(k in a.controller for k in keys):
@@ -109,25 +122,25 @@ def _has(result: SimulationResult, keys: Sequence[str]) -> int | None:
     return None
 
 
-def _who(agent: int | None) -> str:
+def agent_label(agent: int | None) -> str:
     return "all agents" if agent is None else f"agent {agent}"
 
 
-def _agents_with(result: SimulationResult, agent: int | None, keys) -> list[int]:
+def agents_with(result: SimulationResult, agent: int | None, keys) -> list[int]:
     """``[agent]``, or every agent whose controller logged ``keys`` (``agent=None``); refuses none."""
     if agent is not None:
-        _ctrl(result, agent, keys)  # refuses a missing agent or internals
+        controller_internals(result, agent, keys)  # refuses a missing agent or internals
         return [agent]
     idx = [i for i, a in enumerate(result.agents) if all(k in a.controller for k in keys)]
     if not idx:
-        _ctrl(result, 0, keys)  # the same message as for one agent
+        controller_internals(result, 0, keys)  # the same message as for one agent
     return idx
 
 
 _NO_LIMIT = 1e30  # Pinocchio writes +-max float for a joint without position limits
 
 
-def _joint_info(result: SimulationResult, agent: int) -> tuple[list[str], np.ndarray, np.ndarray]:
+def joint_info(result: SimulationResult, agent: int) -> tuple[list[str], np.ndarray, np.ndarray]:
     """``(names, lower, upper)`` of an agent's joints: URDF names (``joint j`` when the result has
     none) and position limits (rad or m; NaN where the joint has none or the result does not say)."""
     a = result.agents[agent]

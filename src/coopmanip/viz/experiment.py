@@ -16,11 +16,11 @@ from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
 from . import style
-from .adaptive import _adaptation_figure, _adaptive_error_figure
-from .data import _PPC_KEYS, _agents_with, _ctrl, _result_coordinates, _who
-from .ppc import _figure_legend, _funnel_panel
-from .style import _figure
-from .torques import _torque_figure
+from .adaptive import adaptation_figure, adaptive_error_figure
+from .data import PPC_KEYS, agent_label, agents_with, controller_internals, result_coordinates
+from .ppc import figure_legend, funnel_panel
+from .style import new_figure
+from .torques import torque_figure
 
 __all__ = ["experiment_figures", "make_experiment_figures"]
 
@@ -46,32 +46,32 @@ def make_experiment_figures(
     """
     if controller == "adaptive":
         return {
-            "errors": _adaptive_error_figure(
-                result, agent, f"Experiment, adaptive control: pose and velocity errors ({_who(agent)})"
+            "errors": adaptive_error_figure(
+                result, agent, f"Experiment, adaptive control: pose and velocity errors ({agent_label(agent)})"
             ),
-            "adaptation": _adaptation_figure(
+            "adaptation": adaptation_figure(
                 result, true_params, "Experiment, adaptive control: adaptation signals", True
             ),
-            "torques": _torque_figure(result, "Experiment, adaptive control: joint torques", torque),
+            "torques": torque_figure(result, "Experiment, adaptive control: joint torques", torque),
         }
     if controller == "ppc":
-        agents = _agents_with(result, agent, _PPC_KEYS)
-        cs = {i: _ctrl(result, i, _PPC_KEYS) for i in agents}
+        agents = agents_with(result, agent, PPC_KEYS)
+        cs = {i: controller_internals(result, i, PPC_KEYS) for i in agents}
         c = cs[agents[0]]
         k = c["e_s"].shape[1]
-        pnames, punits, vnames, vunits = _result_coordinates(result, k)
+        pnames, punits, vnames, vunits = result_coordinates(result, k)
         t = np.asarray(result.time, dtype=float)
-        fig, axs = _figure(
+        fig, axs = new_figure(
             2,
             k,
             (4.3 * k, 7.4),
-            f"Experiment, PPC: pose (top) and velocity (bottom) errors in their funnels ({_who(agent)})",
+            f"Experiment, PPC: pose (top) and velocity (bottom) errors in their funnels ({agent_label(agent)})",
         )
         for row, (e_key, r_key, names, units) in enumerate(
             (("e_s", "rho_s", pnames, punits), ("e_v", "rho_v", vnames, vunits))
         ):
             for j in range(k):
-                _funnel_panel(
+                funnel_panel(
                     axs[row, j],
                     t,
                     c[e_key][:, j],
@@ -84,8 +84,8 @@ def make_experiment_figures(
                     events=result.events,
                     agent=agents[0],
                 )
-        _figure_legend(fig, axs.flat, len(agents) > 1)
-        return {"errors": fig, "torques": _torque_figure(result, "Experiment, PPC: joint torques", torque)}
+        figure_legend(fig, axs.flat, len(agents) > 1)
+        return {"errors": fig, "torques": torque_figure(result, "Experiment, PPC: joint torques", torque)}
     raise ValueError(f"controller must be 'adaptive' or 'ppc', got {controller!r}")
 
 

@@ -10,8 +10,8 @@ from typing import Any
 
 from ..control.laws import family_of
 from ..io.results import SimulationResult
-from .adaptive import _adaptation_figure, adaptive_figures
-from .data import _ADAPTIVE_KEYS, _PPC_KEYS, _has
+from .adaptive import adaptation_figure, adaptive_figures
+from .data import ADAPTIVE_KEYS, PPC_KEYS, first_agent_with
 from .experiment import experiment_figures
 from .generic import generic_figures, state_figures
 from .ppc import ppc_figures
@@ -60,13 +60,13 @@ def scenario_figures(
     if want == "auto":
         want = law if law in ("adaptive", "ppc") else "generic"
     needs = {
-        "adaptive": _ADAPTIVE_KEYS,
-        "ppc": _PPC_KEYS,
-        "experiment": (_ADAPTIVE_KEYS if law == "adaptive" else _PPC_KEYS if law == "ppc" else None),
+        "adaptive": ADAPTIVE_KEYS,
+        "ppc": PPC_KEYS,
+        "experiment": (ADAPTIVE_KEYS if law == "adaptive" else PPC_KEYS if law == "ppc" else None),
     }
     if want in needs:
         keys = needs[want]
-        if keys is None or _has(result, keys) is None:
+        if keys is None or first_agent_with(result, keys) is None:
             log.warning(
                 "%s: figures %r need controller internals the result does not have; drawing the generic set",
                 name,
@@ -75,7 +75,7 @@ def scenario_figures(
             want = "generic"
     if want in ("adaptive", "experiment") and true_params:
         try:
-            _adaptation_figure(result, true_params, "", want == "experiment")
+            adaptation_figure(result, true_params, "", want == "experiment")
         except ValueError as e:  # truth of another shape than the estimates: plot the estimates' norms
             log.warning("%s: true parameters not usable (%s); plotting the estimates' norms", name, e)
             true_params = None

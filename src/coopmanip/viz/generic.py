@@ -15,12 +15,12 @@ from matplotlib.figure import Figure
 from ..io.results import SimulationResult
 from . import style
 from .adaptive import make_adaptive_figures
-from .data import _ADAPTIVE_KEYS, _PPC_KEYS, _has
+from .data import ADAPTIVE_KEYS, PPC_KEYS, first_agent_with
 from .joints import make_joint_figure
 from .pose import make_pose_figure
 from .ppc import make_ppc_figures
-from .style import _status_note
-from .torques import _torque_figure
+from .style import status_note
+from .torques import torque_figure
 from .wrench import make_internal_wrench_figure
 
 __all__ = ["generic_figures", "make_generic_figures", "make_state_figures", "state_figures"]
@@ -40,7 +40,7 @@ def make_state_figures(result: SimulationResult) -> dict[str, Figure]:
 def make_generic_figures(result: SimulationResult, torque: str = "tau_cmd") -> dict[str, Figure]:
     """Figures for any result: :func:`make_state_figures` and ``{"torques"}``."""
     figs = make_state_figures(result)
-    figs["torques"] = _torque_figure(result, f"Joint torques ({_status_note(result)})", torque)
+    figs["torques"] = torque_figure(result, f"Joint torques ({status_note(result)})", torque)
     return figs
 
 
@@ -60,11 +60,11 @@ def generic_figures(
     ``<prefix>_ppc_*`` (PNG and PDF); returns the paths.
     """
     out = style.save_figures(make_generic_figures(result, torque), outdir, prefix)
-    if _has(result, _ADAPTIVE_KEYS) is not None:
+    if first_agent_with(result, ADAPTIVE_KEYS) is not None:
         figs = make_adaptive_figures(result, None, None, torque)
         figs.pop("torques")  # already drawn above
         out += style.save_figures(figs, outdir, f"{prefix}_adaptive")
-    if _has(result, _PPC_KEYS) is not None:
+    if first_agent_with(result, PPC_KEYS) is not None:
         figs = make_ppc_figures(result, None, None, torque)
         figs.pop("torques")
         out += style.save_figures(figs, outdir, f"{prefix}_ppc")

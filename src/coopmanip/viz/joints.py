@@ -15,9 +15,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
-from .data import _joint_info
+from .data import joint_info
 from .markers import TIME_LABEL, mark_figure
-from .style import _figure, _legend_right, _lines, _status_note
+from .style import legend_right, new_figure, plot_lines, status_note
 
 __all__ = ["make_joint_figure"]
 
@@ -27,12 +27,12 @@ def _joint_panel(ax, t: np.ndarray, q: np.ndarray, names, lo, hi, i: int) -> Non
     limited = np.isfinite(lo) & np.isfinite(hi)
     labels = [f"{j + 1}: {names[j]}" for j in range(n)]
     if not limited.any():
-        _lines(ax, t, q, labels, lw=1.0, gid=f"agent{i}")
+        plot_lines(ax, t, q, labels, lw=1.0, gid=f"agent{i}")
         ax.set_ylabel("$q$ [rad]")
         ax.set_title(f"agent {i}: joint positions (no position limits in the result)", fontsize=9)
         return
     s = (q[:, limited] - lo[limited]) / (hi[limited] - lo[limited])
-    _lines(ax, t, s, [lab for lab, ok in zip(labels, limited) if ok], lw=1.0, gid=f"agent{i}")
+    plot_lines(ax, t, s, [lab for lab, ok in zip(labels, limited) if ok], lw=1.0, gid=f"agent{i}")
     ax.axhline(0.0, color="k", lw=1.0, ls="--", gid="joint_limit", label="lower / upper limit")
     ax.axhline(1.0, color="k", lw=1.0, ls="--", gid="joint_limit")
     margin = np.minimum(s, 1.0 - s)
@@ -57,16 +57,16 @@ def make_joint_figure(result: SimulationResult) -> Figure:
     N = result.n_agents
     ncols = 2 if N > 1 else 1
     nrows = int(np.ceil(N / ncols))
-    fig, axs = _figure(nrows, ncols, (12, 3.0 * nrows + 0.6), f"Joints and their limits ({_status_note(result)})")
+    fig, axs = new_figure(nrows, ncols, (12, 3.0 * nrows + 0.6), f"Joints and their limits ({status_note(result)})")
     t = np.asarray(result.time, dtype=float)
     for i in range(nrows * ncols):
         ax = axs.flat[i]
         if i >= N:
             ax.set_visible(False)
             continue
-        names, lo, hi = _joint_info(result, i)
+        names, lo, hi = joint_info(result, i)
         _joint_panel(ax, t, np.asarray(result.agents[i].q, dtype=float)[: len(t)], names, lo, hi, i)
         ax.set_xlabel(TIME_LABEL)
         ax.grid(True, alpha=0.3)
-        _legend_right(ax)
+        legend_right(ax)
     return mark_figure(fig, result.events)

@@ -19,7 +19,7 @@ from ..conventions import rotation_angle_between
 from ..io.results import SimulationResult
 from .data import pose_axes
 from .markers import TIME_LABEL, mark_figure
-from .style import _MAIN_COLOR, _figure, _finite_range, _legend_right, _lines, _status_note
+from .style import MAIN_COLOR, finite_range, legend_right, new_figure, plot_lines, status_note
 
 __all__ = ["make_pose_figure", "rpy_series"]
 
@@ -43,7 +43,7 @@ def rpy_series(z: np.ndarray) -> np.ndarray:
 
 
 def _fixed_range(ax, *ys, half: float = 1e-3) -> None:
-    rng = _finite_range(*ys)
+    rng = finite_range(*ys)
     if rng is not None and rng[1] - rng[0] < 1e-6:
         mid = 0.5 * (rng[0] + rng[1])
         ax.set_ylim(mid - half, mid + half)
@@ -62,9 +62,9 @@ def _pose_panel(
     else:
         labels, unit = (f"$p_{{O,{sym}}}$ (object)", f"$p_{{d,{sym}}}$ (desired)"), "m"
         title = f"({letter}) position ${sym}$"
-    _lines(ax, t, actual[:, j], [labels[0]], color=_MAIN_COLOR, lw=1.2)
+    plot_lines(ax, t, actual[:, j], [labels[0]], color=MAIN_COLOR, lw=1.2)
     if desired:
-        _lines(ax, t, wanted[:, j], [labels[1]], **_DESIRED)
+        plot_lines(ax, t, wanted[:, j], [labels[1]], **_DESIRED)
     _fixed_range(ax, actual[:, j], wanted[:, j])
     ax.set_ylabel(f"${sym}$ [{unit}]")
     ax.set_title(title, fontsize=9)
@@ -80,7 +80,9 @@ def make_pose_figure(result: SimulationResult) -> Figure:
     eo, ed = rpy_series(zo), rpy_series(zd)
     axes = pose_axes(result)
     rows = max(len(axes.positions), len(axes.angles))
-    fig, axs = _figure(rows + 1, 2, (13, 2.6 * rows + 2.7), f"Object pose: actual and desired ({_status_note(result)})")
+    fig, axs = new_figure(
+        rows + 1, 2, (13, 2.6 * rows + 2.7), f"Object pose: actual and desired ({status_note(result)})"
+    )
     letters = iter("abcdefgh")
     for r in range(rows):
         for col, which in ((0, axes.positions), (1, axes.angles)):
@@ -91,7 +93,7 @@ def make_pose_figure(result: SimulationResult) -> Figure:
                 axs[r, col].set_visible(False)
     ax = axs[rows, 0]
     if has_p:
-        _lines(ax, t, np.linalg.norm(p - pd, axis=1), [r"$\|p_O - p_d\|$"], color=_MAIN_COLOR, lw=1.2)
+        plot_lines(ax, t, np.linalg.norm(p - pd, axis=1), [r"$\|p_O - p_d\|$"], color=MAIN_COLOR, lw=1.2)
     else:
         ax.plot([], [], label="(no desired position)")
     ax.set_ylabel("position error [m]")
@@ -100,7 +102,7 @@ def make_pose_figure(result: SimulationResult) -> Figure:
     if has_q:
         ang_err = rotation_angle_between(zd, zo)
         ang_err[~(np.isfinite(zd).all(axis=1) & np.isfinite(zo).all(axis=1))] = np.nan  # a gap, not 0
-        _lines(ax, t, ang_err, [r"angle of $R_d^\top R_O$"], color=_MAIN_COLOR, lw=1.2)
+        plot_lines(ax, t, ang_err, [r"angle of $R_d^\top R_O$"], color=MAIN_COLOR, lw=1.2)
     else:
         ax.plot([], [], label="(no desired orientation)")
     ax.set_ylabel("orientation error [rad]")
@@ -111,5 +113,5 @@ def make_pose_figure(result: SimulationResult) -> Figure:
     for ax in (a for a in axs.flat if a.get_visible()):
         ax.set_xlabel(TIME_LABEL)
         ax.grid(True, alpha=0.3)
-        _legend_right(ax)
+        legend_right(ax)
     return mark_figure(fig, result.events)

@@ -18,23 +18,30 @@ from matplotlib.figure import Figure
 
 from ..io.results import Event, SimulationResult
 from . import style
-from .data import _agents_with, _ctrl, _result_coordinates, _who
+from .data import agent_label, agents_with, controller_internals, result_coordinates
 from .markers import TIME_LABEL, mark_axes
 from .style import (
     _EARLIER_COLOR,
     _FUNNEL_COLOR,
-    _MAIN_COLOR,
-    _agent_style,
-    _figure,
-    _inset_late,
-    _lines,
+    MAIN_COLOR,
+    agent_style,
+    inset_late,
+    new_figure,
+    plot_lines,
 )
-from .torques import _torque_figure
+from .torques import torque_figure
 
-__all__ = ["earlier_torque_figure", "make_earlier_torque_figure", "make_ppc_figures", "ppc_figures"]
+__all__ = [
+    "earlier_torque_figure",
+    "figure_legend",
+    "funnel_panel",
+    "make_earlier_torque_figure",
+    "make_ppc_figures",
+    "ppc_figures",
+]
 
 
-def _funnel_panel(
+def funnel_panel(
     ax,
     t,
     e,
@@ -56,19 +63,19 @@ def _funnel_panel(
     ax.fill_between(t, -rho, rho, color=_FUNNEL_COLOR, alpha=0.08, lw=0, gid="funnel_band")
     ax.plot(t, rho, color=_FUNNEL_COLOR, lw=1.0, label=r"$\pm\rho$", gid="funnel_upper")
     ax.plot(t, -rho, color=_FUNNEL_COLOR, lw=1.0, gid="funnel_lower")
-    ser = [(e, {"color": _MAIN_COLOR, "lw": 1.2, "ls": _agent_style(agent)})]
-    _lines(ax, t, e, [f"${sym}$"], color=_MAIN_COLOR, lw=1.2, ls=_agent_style(agent), gid=f"agent{agent}")
+    ser = [(e, {"color": MAIN_COLOR, "lw": 1.2, "ls": agent_style(agent)})]
+    plot_lines(ax, t, e, [f"${sym}$"], color=MAIN_COLOR, lw=1.2, ls=agent_style(agent), gid=f"agent{agent}")
     ratios = [np.abs(e) / rho]
     for i, e_i, rho_i in others:
-        _lines(ax, t, e_i, [f"${sym}$ (agent {i})"], color=_MAIN_COLOR, lw=1.0, ls=_agent_style(i), gid=f"agent{i}")
-        ser.append((e_i, {"color": _MAIN_COLOR, "lw": 1.0, "ls": _agent_style(i)}))
+        plot_lines(ax, t, e_i, [f"${sym}$ (agent {i})"], color=MAIN_COLOR, lw=1.0, ls=agent_style(i), gid=f"agent{i}")
+        ser.append((e_i, {"color": MAIN_COLOR, "lw": 1.0, "ls": agent_style(i)}))
         ratios.append(np.abs(e_i) / rho_i)
         if not np.allclose(rho_i, rho, rtol=1e-9, atol=0.0, equal_nan=True):
             ax.plot(t, rho_i, color=_FUNNEL_COLOR, lw=0.8, ls=":", label=rf"$\pm\rho$ (agent {i})", gid="funnel_other")
             ax.plot(t, -rho_i, color=_FUNNEL_COLOR, lw=0.8, ls=":", gid="funnel_other")
     if earlier is not None:
         te, ee, re = earlier
-        _lines(ax, te, ee, [f"${sym}$ (earlier PPC)"], color=_EARLIER_COLOR, lw=1.0, gid="earlier")
+        plot_lines(ax, te, ee, [f"${sym}$ (earlier PPC)"], color=_EARLIER_COLOR, lw=1.0, gid="earlier")
         both = (te >= t[0]) & (te <= t[-1]) if len(t) else np.zeros(len(te), bool)
         same_funnel = bool(both.all()) and len(t) > 1 and np.allclose(np.interp(te, t, rho), re, rtol=1e-3, atol=1e-9)
         if not same_funnel:
@@ -90,7 +97,7 @@ def _funnel_panel(
     ax.set_title(f"max |e|/$\\rho$ = {worst:.3f}" + (" (all agents)" if others else ""), fontsize=8)
     mark_axes(ax, events)
     if zoom:
-        ins = _inset_late(
+        ins = inset_late(
             ax, t, ser + [(rho, {"color": _FUNNEL_COLOR, "lw": 0.8}), (-rho, {"color": _FUNNEL_COLOR, "lw": 0.8})]
         )
         if ins is not None and earlier is not None:
@@ -111,7 +118,7 @@ def _generic_label(lab: str, several: bool) -> str:
     return "error, agent 0" if several else "error (this run)"
 
 
-def _figure_legend(fig: Figure, axes, several: bool) -> None:
+def figure_legend(fig: Figure, axes, several: bool) -> None:
     handles, labels = [], []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
@@ -126,27 +133,27 @@ def _ppc_funnel_figure(
     result: SimulationResult, agent: int | None, which: str, title: str, earlier: SimulationResult | None, zoom: bool
 ) -> Figure:
     e_key, r_key = ("e_s", "rho_s") if which == "s" else ("e_v", "rho_v")
-    agents = _agents_with(result, agent, (e_key, r_key))
-    cs = {i: _ctrl(result, i, (e_key, r_key)) for i in agents}
+    agents = agents_with(result, agent, (e_key, r_key))
+    cs = {i: controller_internals(result, i, (e_key, r_key)) for i in agents}
     a0 = agents[0]
     e, rho = cs[a0][e_key], cs[a0][r_key]
     k = e.shape[1]
-    pnames, punits, vnames, vunits = _result_coordinates(result, k)
+    pnames, punits, vnames, vunits = result_coordinates(result, k)
     names, units = (pnames, punits) if which == "s" else (vnames, vunits)
     t = np.asarray(result.time, dtype=float)
     ear = None
     if earlier is not None:
-        ce = _ctrl(earlier, a0, (e_key, r_key))
+        ce = controller_internals(earlier, a0, (e_key, r_key))
         if ce[e_key].shape[1] != k:
             raise ValueError(f"earlier result has {ce[e_key].shape[1]} task coordinates, this one {k}")
         ear = (np.asarray(earlier.time, dtype=float), ce[e_key], ce[r_key])
     ncols = 3 if k % 3 == 0 else k
     nrows = int(np.ceil(k / ncols))
-    fig, axs = _figure(nrows, ncols, (13, 3.4 * nrows + 0.8), title)
+    fig, axs = new_figure(nrows, ncols, (13, 3.4 * nrows + 0.8), title)
     for j in range(k):
         ax = axs.flat[j]
         sym = f"e_{{{which},{names[j]}}}"
-        _funnel_panel(
+        funnel_panel(
             ax,
             t,
             e[:, j],
@@ -161,7 +168,7 @@ def _ppc_funnel_figure(
         )
     for j in range(k, nrows * ncols):
         axs.flat[j].set_visible(False)
-    _figure_legend(fig, axs.flat[:k], len(agents) > 1)
+    figure_legend(fig, axs.flat[:k], len(agents) > 1)
     return fig
 
 
@@ -183,12 +190,22 @@ def make_ppc_figures(
     tag = "" if earlier is None else " (blue: this PPC; green: earlier PPC)"
     return {
         "pose_errors": _ppc_funnel_figure(
-            result, agent, "s", f"PPC: pose errors $e_s$ inside $\\pm\\rho_s$ ({_who(agent)}){tag}", earlier, zoom
+            result,
+            agent,
+            "s",
+            f"PPC: pose errors $e_s$ inside $\\pm\\rho_s$ ({agent_label(agent)}){tag}",
+            earlier,
+            zoom,
         ),
         "velocity_errors": _ppc_funnel_figure(
-            result, agent, "v", f"PPC: velocity errors $e_v$ inside $\\pm\\rho_v$ ({_who(agent)}){tag}", earlier, zoom
+            result,
+            agent,
+            "v",
+            f"PPC: velocity errors $e_v$ inside $\\pm\\rho_v$ ({agent_label(agent)}){tag}",
+            earlier,
+            zoom,
         ),
-        "torques": _torque_figure(result, "PPC: joint torques", torque),
+        "torques": torque_figure(result, "PPC: joint torques", torque),
     }
 
 
@@ -209,7 +226,7 @@ def make_earlier_torque_figure(result: SimulationResult, t_max: float = 0.001) -
     (paper Fig. ppc_tau_comp): ``{"earlier_torques"}``. Drawn as steps (zero-order hold)."""
     if not t_max > 0:
         raise ValueError(f"t_max must be positive, got {t_max}")
-    fig = _torque_figure(
+    fig = torque_figure(
         result, f"Earlier PPC: commanded joint torques for t in [0, {t_max:g}] s", "tau_cmd", t_max=t_max, step=True
     )
     return {"earlier_torques": fig}

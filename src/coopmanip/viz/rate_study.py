@@ -20,7 +20,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from . import style
-from .style import _figure
+from .style import new_figure
 
 __all__ = ["CAPTION", "make_rate_study_figure", "rate_study_figure"]
 
@@ -36,7 +36,7 @@ CAPTION = (
 
 def make_rate_study_figure(study: Mapping) -> Figure:
     """The figure of ``study`` (a ``RateStudy.to_dict()``): exit time (s) against control rate (Hz, log)."""
-    fig, axs = _figure(1, 1, (7.5, 4.8), "Control-rate study: funnel exit time against control rate")
+    fig, axs = new_figure(1, 1, (7.5, 4.8), "Control-rate study: funnel exit time against control rate")
     ax = axs[0, 0]
     dur = float(study["duration_s"])
     # The predictions at the simulated rates lie on the same curve.
@@ -52,14 +52,14 @@ def make_rate_study_figure(study: Mapping) -> Figure:
     pts = study["points"]
     sx = [p["rate_hz"] for p in pts if p["simulated_exit_s"] is not None]
     sy = [p["simulated_exit_s"] for p in pts if p["simulated_exit_s"] is not None]
-    ax.plot(sx, sy, "o", color=style._MAIN_COLOR, ms=7, label="simulated exit", gid="simulated")
+    ax.plot(sx, sy, "o", color=style.MAIN_COLOR, ms=7, label="simulated exit", gid="simulated")
     full = [p for p in pts if p["simulated_exit_s"] is None]
     if full:
         ax.plot(
             [p["rate_hz"] for p in full],
             [p["duration_s"] for p in full],
             "^",
-            color=style._MAIN_COLOR,
+            color=style.MAIN_COLOR,
             mfc="white",
             ms=9,
             label="simulated: no exit (full run)",
@@ -73,7 +73,7 @@ def make_rate_study_figure(study: Mapping) -> Figure:
                 textcoords="offset points",
                 ha="center",
                 fontsize=8,
-                arrowprops={"arrowstyle": "<-", "color": style._MAIN_COLOR},
+                arrowprops={"arrowstyle": "<-", "color": style.MAIN_COLOR},
             )
     cont = study.get("continuous")
     if cont is not None:

@@ -33,7 +33,18 @@ from matplotlib.figure import Figure
 from ..io.outputs import atomic_write
 from ..io.results import SimulationResult
 
-__all__ = ["save_figures"]
+__all__ = [
+    "agent_legend_handles",
+    "agent_style",
+    "finite_range",
+    "inset_late",
+    "legend_right",
+    "MAIN_COLOR",
+    "new_figure",
+    "plot_lines",
+    "save_figures",
+    "status_note",
+]
 
 log = logging.getLogger(__name__)
 
@@ -41,13 +52,13 @@ _MAX_POINTS = 4000  # per drawn line, after min/max thinning
 _DPI = 110
 _FUNNEL_COLOR = "tab:red"
 _EARLIER_COLOR = "tab:green"
-_MAIN_COLOR = "tab:blue"
+MAIN_COLOR = "tab:blue"
 _AGENT_STYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 3)))
 _RC: dict = {"axes.formatter.useoffset": False}
 _MARKER_GIDS = ("stop", "failure", "event", "torque_limit", "joint_limit")  # not data: insets may cover them
 
 
-def _figure(nrows: int, ncols: int, size: tuple[float, float], title: str):
+def new_figure(nrows: int, ncols: int, size: tuple[float, float], title: str):
     fig = Figure(figsize=size, layout="constrained")
     FigureCanvasAgg(fig)
     with mpl.rc_context(_RC):  # the axes' tick formatters are made now: no additive offsets
@@ -56,16 +67,16 @@ def _figure(nrows: int, ncols: int, size: tuple[float, float], title: str):
     return fig, axs
 
 
-def _agent_style(i: int) -> str | tuple:
+def agent_style(i: int) -> str | tuple:
     """Line style of agent ``i`` when several agents share one axes (agent 0 solid)."""
     return _AGENT_STYLES[i % len(_AGENT_STYLES)]
 
 
-def _agent_legend_handles(agents: Sequence[int]) -> list:
+def agent_legend_handles(agents: Sequence[int]) -> list:
     """Grey proxy lines naming each agent's line style, for legends."""
     from matplotlib.lines import Line2D
 
-    return [Line2D([], [], color="0.3", ls=_agent_style(i), lw=1.2, label=f"agent {i}") for i in agents]
+    return [Line2D([], [], color="0.3", ls=agent_style(i), lw=1.2, label=f"agent {i}") for i in agents]
 
 
 def _thin(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
@@ -84,7 +95,7 @@ def _thin(t: np.ndarray, y: np.ndarray, max_points: int = _MAX_POINTS) -> tuple[
     return t[idx], y[idx]
 
 
-def _lines(ax, t, Y, labels, styles=None, **kw) -> list:
+def plot_lines(ax, t, Y, labels, styles=None, **kw) -> list:
     """One line per column of Y (thinned), labelled; returns the Line2D objects."""
     Y = np.asarray(Y, dtype=float)
     if Y.ndim == 1:
@@ -100,7 +111,7 @@ def _lines(ax, t, Y, labels, styles=None, **kw) -> list:
     return out
 
 
-def _finite_range(*arrays) -> tuple[float, float] | None:
+def finite_range(*arrays) -> tuple[float, float] | None:
     vals = [np.asarray(a, dtype=float).ravel() for a in arrays]
     v = np.concatenate(vals) if vals else np.zeros(0)
     v = v[np.isfinite(v)]
@@ -116,7 +127,7 @@ def _padded(lo: float, hi: float, frac: float = 0.08) -> tuple[float, float]:
     return lo - frac * span, hi + frac * span
 
 
-def _inset_late(ax, t: np.ndarray, series: Sequence[tuple[np.ndarray, dict]], frac: float = 0.25):
+def inset_late(ax, t: np.ndarray, series: Sequence[tuple[np.ndarray, dict]], frac: float = 0.25):
     """A zoomed inset (gid ``"zoom_inset"``) of the last ``frac`` of the time span.
 
     ``series``: (values (T,) , plot kwargs) pairs, drawn again in the inset.
@@ -131,7 +142,7 @@ def _inset_late(ax, t: np.ndarray, series: Sequence[tuple[np.ndarray, dict]], fr
     m = t >= t0
     if m.sum() < 2:
         return None
-    rng = _finite_range(*[np.asarray(y)[m] for y, _ in series])
+    rng = finite_range(*[np.asarray(y)[m] for y, _ in series])
     if rng is None:
         return None
     box = _free_corner(ax)
@@ -199,11 +210,11 @@ def _free_corner(ax) -> list[float]:
     return [0.55, 0.55, w, h]
 
 
-def _legend_right(ax, **kw):
+def legend_right(ax, **kw):
     return ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False, **kw)
 
 
-def _status_note(result: SimulationResult) -> str:
+def status_note(result: SimulationResult) -> str:
     s = f"status: {result.status}"
     if result.events:
         s += f"; {len(result.events)} event(s), first: {result.events[0].kind} at t = {result.events[0].time:.4g} s"

@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from .report import CSS, csp_meta, escape, png_data_uri, write_html
-from .style import _figure
+from .style import new_figure
 
 __all__ = ["CriterionRow", "ParameterPanel", "SummaryPage", "render_summary", "write_summary_page"]
 
@@ -171,7 +171,7 @@ def _style(status: str) -> tuple[str, str]:
 def _grid(n: int, ncols: int, cell: tuple[float, float], title: str):
     ncols = max(1, min(ncols, n))
     nrows = max(1, math.ceil(n / ncols))
-    fig, axs = _figure(nrows, ncols, (cell[0] * ncols, cell[1] * nrows + 0.5), title)
+    fig, axs = new_figure(nrows, ncols, (cell[0] * ncols, cell[1] * nrows + 0.5), title)
     flat = list(axs.ravel())
     for ax in flat[n:]:
         ax.set_visible(False)
@@ -257,7 +257,7 @@ def success_figure(panel: ParameterPanel, confidence: float) -> Figure:
     levels, ns = _level_ticks(panel.success)
     crits = list(dict.fromkeys(panel.success["criterion"]))
     width = min(11.0, max(8.0, 1.0 + 0.9 * len(levels)))  # [in]
-    fig, axs = _figure(1, 1, (width, 3.3), f"Success rate against {panel.path}")
+    fig, axs = new_figure(1, 1, (width, 3.3), f"Success rate against {panel.path}")
     ax = axs[0, 0]
     x = np.arange(len(levels), dtype=float)
     dodge = np.linspace(-0.22, 0.22, len(crits)) if len(crits) > 1 else np.zeros(1)

@@ -20,9 +20,11 @@ from matplotlib.figure import Figure
 
 from ..io.results import SimulationResult
 from .markers import TIME_LABEL, mark_figure
-from .style import _figure, _finite_range, _legend_right, _lines
+from .style import finite_range, legend_right, new_figure, plot_lines
 
-__all__: list[str] = []
+__all__ = [
+    "torque_figure",
+]
 
 _LIMIT_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1)))
 
@@ -53,8 +55,8 @@ def _torque_panel(
     """
     n = tau.shape[1]
     kw = {"drawstyle": "steps-post", "marker": "."} if step else {}
-    _lines(ax, t, tau, [f"joint {j + 1}" for j in range(n)], lw=1.0, gid=gid, **kw)
-    rng = _finite_range(np.abs(tau))
+    plot_lines(ax, t, tau, [f"joint {j + 1}" for j in range(n)], lw=1.0, gid=gid, **kw)
+    rng = finite_range(np.abs(tau))
     peak = rng[1] if rng else 0.0
     notes = [f"max $|{label}|$ = {peak:.3g} N m"]
     if limit is not None:
@@ -82,10 +84,10 @@ def _torque_panel(
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel(f"${label}$ [N m]")
     ax.grid(True, alpha=0.3)
-    _legend_right(ax)
+    legend_right(ax)
 
 
-def _torque_figure(
+def torque_figure(
     result: SimulationResult, title: str, torque: str = "tau_cmd", t_max: float | None = None, step: bool = False
 ) -> Figure:
     """Every agent's joint torques (``torque``: ``"tau_cmd"`` or ``"tau"``), one panel each;
@@ -95,14 +97,14 @@ def _torque_figure(
     N = result.n_agents
     ncols = 2 if N > 1 else 1
     nrows = int(np.ceil(N / ncols))
-    fig, axs = _figure(nrows, ncols, (12, 3.0 * nrows + 0.6), title)
+    fig, axs = new_figure(nrows, ncols, (12, 3.0 * nrows + 0.6), title)
     t = np.asarray(result.time, dtype=float)
     m = np.ones(len(t), bool) if t_max is None else t <= t_max + 1e-12
     taus = [np.asarray(getattr(a, torque), dtype=float)[: len(t)][m] for a in result.agents]
     lims = [_limits(result, i, taus[i].shape[1]) for i in range(N)]
     # One scale decision for the whole figure: show the limits when some agent uses >= 20 % of its limit.
     use = [
-        (_finite_range(np.abs(tau)) or (0.0, 0.0))[1] / float(lim.max())
+        (finite_range(np.abs(tau)) or (0.0, 0.0))[1] / float(lim.max())
         for tau, lim in zip(taus, lims)
         if lim is not None and lim.max() > 0
     ]

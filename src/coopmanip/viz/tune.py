@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import style
-from .style import _figure
+from .style import new_figure
 
 __all__ = ["tune_figure"]
 
@@ -20,7 +20,7 @@ def tune_figure(trials, objective: str, max_torque_ratio: float, best: int | Non
     """Left: the objective [its unit] of each trial (filled: feasible; hollow: not) and the best
     feasible so far; trial 0 (the scenario's own gains) starred. Right: the worst torque ratio
     against the objective, with the allowed ratio."""
-    fig, axs = _figure(
+    fig, axs = new_figure(
         1, 2, (10.0, 4.0), f"coopmanip tune: {len(trials)} trials, {int(trials['feasible'].sum())} feasible"
     )
     n = trials["trial"].to_numpy()
@@ -28,7 +28,7 @@ def tune_figure(trials, objective: str, max_torque_ratio: float, best: int | Non
     tq = trials["torque_ratio"].to_numpy(float)
     ok = trials["feasible"].to_numpy(bool)
     ax = axs[0, 0]
-    ax.semilogy(n[ok], obj[ok], "o", color=style._MAIN_COLOR, ms=5, label="feasible")
+    ax.semilogy(n[ok], obj[ok], "o", color=style.MAIN_COLOR, ms=5, label="feasible")
     ax.semilogy(n[~ok], obj[~ok], "o", mfc="none", color="0.45", ms=5, label="infeasible")
     if ok.any():
         run_best = np.minimum.accumulate(np.where(ok, obj, np.inf))
@@ -41,7 +41,7 @@ def tune_figure(trials, objective: str, max_torque_ratio: float, best: int | Non
     ax.legend(fontsize=7)
     ax = axs[0, 1]
     fin = np.isfinite(tq)
-    ax.loglog(tq[ok & fin], obj[ok & fin], "o", color=style._MAIN_COLOR, ms=5)  # diverged candidates reach 1e6
+    ax.loglog(tq[ok & fin], obj[ok & fin], "o", color=style.MAIN_COLOR, ms=5)  # diverged candidates reach 1e6
     ax.loglog(tq[~ok & fin], obj[~ok & fin], "o", mfc="none", color="0.45", ms=5)
     ax.loglog(tq[:1], obj[:1], "*", color="black", ms=11)
     if best is not None:

@@ -17,7 +17,7 @@ from matplotlib.lines import Line2D
 from ..io.results import SimulationResult
 from .data import pose_axes
 from .markers import TIME_LABEL, mark_figure
-from .style import _figure, _lines, _status_note
+from .style import new_figure, plot_lines, status_note
 
 __all__ = ["make_internal_wrench_figure"]
 
@@ -32,8 +32,8 @@ def make_internal_wrench_figure(result: SimulationResult) -> Figure:
     N = result.n_agents
     t = np.asarray(result.time, dtype=float)
     W = np.asarray(result.internal_wrench, dtype=float)[: len(t)]
-    fig, axs = _figure(
-        2, N, (max(9.0, 4.5 * N), 6.6), f"Internal wrench at the grasp points, world axes\n({_status_note(result)})"
+    fig, axs = new_figure(
+        2, N, (max(9.0, 4.5 * N), 6.6), f"Internal wrench at the grasp points, world axes\n({status_note(result)})"
     )
     letters = iter("abcdefghijklmnopqrstuvwxyz")
     axes = pose_axes(result)  # a planar run: forces along x and z, the moment about y
@@ -47,7 +47,7 @@ def make_internal_wrench_figure(result: SimulationResult) -> Figure:
             w = W[:, cols] if W.shape[1] >= 6 * (i + 1) else np.full((len(t), len(cols)), np.nan)
             names = ["xyz"[c] for c in comps]
             labels = [f"${sym}_{{int,{i},{c}}}$" for c in names]
-            _lines(ax, t, w, labels, styles=[{"color": colors[c]} for c in names], lw=1.0, gid=f"agent{i}")
+            plot_lines(ax, t, w, labels, styles=[{"color": colors[c]} for c in names], lw=1.0, gid=f"agent{i}")
             letter = next(letters) if N * 2 <= 26 else ""
             head = f"({letter}) " if letter else ""
             ax.set_title(f"{head}agent {i}: internal {what}, rms {_rms(w):.3g} {unit}", fontsize=9)
