@@ -3,6 +3,7 @@
 import ast
 import graphlib
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -88,3 +89,105 @@ def test_ruff_lint_and_format_are_clean():
 def test_mypy_is_clean():
     p = subprocess.run([_tool("mypy")], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout[-3000:]
+
+
+# --- the compiled core is bindings only -----------------------------------------------------------
+
+CORE_PY = ROOT / "core" / "python" / "coopmanip_core"
+
+
+def _imports_of(path: pathlib.Path) -> set[str]:
+    """The top-level packages a Python file imports (relative imports excluded)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+    return out
+
+
+def test_the_core_imports_nothing_from_coopmanip():
+    """coopmanip_core is pure bindings: the conversion from coopmanip's objects is coopmanip.sim.compiled's."""
+    files = sorted(CORE_PY.glob("*.py"))
+    assert files and (CORE_PY / "__init__.py") in files
+    offenders = [str(p.relative_to(ROOT)) for p in files if "coopmanip" in _imports_of(p)]
+    assert not offenders, f"coopmanip_core imports coopmanip in {offenders}"
+
+
+def test_the_import_scan_sees_an_import(tmp_path):
+    (tmp_path / "glue.py").write_text("def f():\n    from coopmanip.control import base\n")
+    assert "coopmanip" in _imports_of(tmp_path / "glue.py")
+
+
+# --- no function over 80 lines (Python in src/, C++ in core/src/) ---------------------------------
+
+MAX_LINES = 80
+
+
+def _python_functions(path: pathlib.Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node.name, node.lineno, node.end_lineno - node.lineno + 1
+
+
+def _cxx_functions(text: str):
+    """``(signature, first line, lines)`` of every function body of C++ source written as this project
+    writes it (Pinocchio's layout: a body's braces on their own lines); lambdas and blocks count
+    towards the function around them, namespaces and classes do not."""
+    text = re.sub(r"//[^\n]*", "", text)
+    text = re.sub(r"/\*.*?\*/", lambda m: "\n" * m.group(0).count("\n"), text, flags=re.S)
+    text = re.sub(r'"(?:\\.|[^"\\])*"', '""', text)
+    text = re.sub(r"'(?:\\.|[^'\\])'", "''", text)
+    stack: list[tuple[str, int, str]] = []
+    pending, line = "", 1
+    for ch in text:
+        if ch == "\n":
+            line += 1
+        if ch == "{":
+            head = " ".join(pending.split())
+            in_function = any(kind == "fn" for kind, _, _ in stack)
+            if re.match(r"^(namespace|extern)\b", head) or (not head and not stack):
+                kind = "ns"
+            elif re.search(r"\b(struct|class|union|enum)\b", head) and "(" not in head:
+                kind = "type"
+            elif not in_function and "(" in head and not re.match(r"^(if|for|while|switch|catch|do|else)\b", head):
+                kind = "fn"
+            else:
+                kind = "block"
+            stack.append((kind, line, head))
+            pending = ""
+        elif ch == "}":
+            if stack:
+                kind, first, head = stack.pop()
+                if kind == "fn":
+                    yield head[:80], first, line - first + 1
+            pending = ""
+        elif ch == ";":
+            pending = ""
+        else:
+            pending += ch
+
+
+def test_no_function_is_longer_than_80_lines():
+    long = [
+        f"{p.relative_to(ROOT)}:{first} {name} ({n} lines)"
+        for p in sorted((SRC / "coopmanip").rglob("*.py"))
+        for name, first, n in _python_functions(p)
+        if n > MAX_LINES
+    ]
+    long += [
+        f"{p.relative_to(ROOT)}:{first} {name} ({n} lines)"
+        for p in sorted((ROOT / "core" / "src").rglob("*.[ch]pp"))
+        for name, first, n in _cxx_functions(p.read_text())
+        if n > MAX_LINES
+    ]
+    assert not long, "split these functions:\n" + "\n".join(long)
+
+
+def test_the_cxx_scan_measures_functions():
+    """The scanner finds a function's body and ignores namespaces, classes and nested blocks."""
+    body = "\n".join(["    x += 1;"] * 90)
+    src = f"namespace a\n{{\n  struct S\n  {{\n    int f() const {{ return 1; }}\n  }};\n  void g(int x)\n  {{\n    if (x)\n    {{\n{body}\n    }}\n  }}\n}}\n"
+    found = {name.split("(")[0]: n for name, _, n in _cxx_functions(src)}
+    assert found["void g"] == 95 and found["int f"] == 1 and "namespace a" not in found
