@@ -114,6 +114,19 @@ def cmd_list(args) -> int:
     return 0
 
 
+def cmd_laws(args) -> int:
+    from .app.law_docs import law_table, laws_markdown
+    from .control.laws import LAWS
+
+    if args.kind is None:
+        print(laws_markdown())
+        return 0
+    if args.kind not in LAWS:
+        return _err(f"laws {args.kind}: not a built-in law; use one of {', '.join(LAWS)} (or leave it out)")
+    print(law_table(LAWS[args.kind].schema))
+    return 0
+
+
 def cmd_show(args) -> int:
     scn, text = _load(args.scenario)
     if args.json:
@@ -593,6 +606,10 @@ EXIT_CODES = """exit status:
 #: verb -> (one-line description, example lines)
 VERBS = {
     "list": ("list the built-in scenarios", ["coopmanip list"]),
+    "laws": (
+        "the control laws a scenario can name: gains (defaults, units, bounds), outputs, compiled twin",
+        ["coopmanip laws", "coopmanip laws ppc"],
+    ),
     "show": (
         "print a scenario (built-in name or TOML path)",
         ["coopmanip show paper-exp-adaptive > my.toml", "coopmanip show --json my.toml"],
@@ -692,6 +709,8 @@ def build_parser() -> argparse.ArgumentParser:
         return s
 
     verb("list", cmd_list)
+    s = verb("laws", cmd_laws)
+    s.add_argument("kind", nargs="?", help="one law (controller.kind); all when left out")
     s = verb("show", cmd_show)
     s.add_argument("scenario", help="built-in name or TOML path")
     s.add_argument("--json", action="store_true", help="the validated scenario with every default filled in")
