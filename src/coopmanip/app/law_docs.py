@@ -65,10 +65,11 @@ def _size(size: Any) -> str:
 def law_table(schema: LawSchema) -> str:
     """The law's section: its title, where its code is, whether it has a compiled twin, its gains
     (scenario keys), and what it logs under ``controller/``."""
+    twin = f"`control::{schema.cxx}`" if schema.cxx else "none (the Python implementation runs it)"
     lines = [
         f'### `kind = "{schema.kind}"`: {schema.title}',
         "",
-        f"Compiled twin: {'`control::' + schema.cxx + '`' if schema.cxx else 'none (the Python implementation runs it)'}."
+        f"Compiled twin: {twin}."
         + (" Square arms only." if schema.square_only else "")
         + (" Built from the true models (perfect knowledge)." if schema.model == "true" else ""),
         "",
