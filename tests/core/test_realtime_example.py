@@ -72,10 +72,11 @@ class RecordingController:
         return getattr(self.inner, name)
 
 
-def record_and_export(name: str, duration: float, d):
-    """Run scenario ``name`` for ``duration`` s (Python implementation) recording agent 0,
-    and export agent 0's bundle from a second freshly built controller into ``d``."""
-    scn, text = load_scenario(name)
+def record_and_export(name, duration: float, d):
+    """Run scenario ``name`` (or a ``(scenario, text)`` pair) for ``duration`` s (Python
+    implementation) recording agent 0, and export agent 0's bundle from a second freshly built
+    controller into ``d``."""
+    scn, text = load_scenario(name) if isinstance(name, str) else name
     rs = build_run(scn, text)
     config = dataclasses.replace(rs.config, duration=duration, implementation="python")
     rec = RecordingController(rs.controllers[AGENT])
@@ -183,6 +184,33 @@ def test_example_ppc_matches_python(tmp_path):
     got = load_torques(out)
     worst = compare_to_python(got, r["rows"], r["tau"])
     print(f"\nPPC: worst relative torque difference C++ example vs Python over {len(got)} steps: {worst:.2e}")
+    nq = r["fresh"].ctx.arm.nq
+    np.testing.assert_array_equal(got[:, 1:], compiled_torques(r["fresh"], r["rows"], r["period"], r["t_end"], nq))
+
+
+@pytest.mark.parametrize(
+    "kind, gains",
+    [
+        ("computed_torque", {"K_p": 50.0, "K_d": 10.0}),
+        ("impedance", {"K": [80.0, 80.0, 80.0, 2.0, 2.0, 2.0], "D": [4.0, 4.0, 4.0, 0.1, 0.1, 0.1]}),
+        ("gravity_compensation", {}),
+    ],
+)
+def test_every_compiled_law_travels_in_a_bundle(tmp_path, kind, gains):
+    """The bundle reader is written once for all laws (their declared parameters): the other laws
+    on the planar experiment, through realtime_agent, give the bits of compile_controller's law."""
+    from coopmanip.app.controllers import CONTROLLERS
+
+    scn, text = load_scenario("paper-exp-adaptive")
+    scn = scn.model_copy(update={"controller": CONTROLLERS[kind](kind=kind, **gains)})
+    r = record_and_export((scn, text), 0.1, tmp_path)
+    a = read_agent_arrays(r["bundle"])
+    assert a["law"] == [kind] and all(name in a for name in gains)
+    out = tmp_path / "tau.txt"
+    p, _ = run_example(r["bundle"], r["sensors"], out, "--no-pace")
+    assert p.returncode == 0, p.stderr + p.stdout
+    got = load_torques(out)
+    compare_to_python(got, r["rows"], r["tau"])
     nq = r["fresh"].ctx.arm.nq
     np.testing.assert_array_equal(got[:, 1:], compiled_torques(r["fresh"], r["rows"], r["period"], r["t_end"], nq))
 
