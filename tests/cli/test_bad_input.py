@@ -19,6 +19,11 @@ def run_cli(capsys, *args):
 CASES = {
     "malformed": (lambda t: t.replace('kind = "constant"', 'kind = "constant'), "malformed TOML"),
     "unknown key": (lambda t: t.replace("mass = 0.062", "mass = 0.062\ncolour = 'red'"), "object.colour"),
+    # a field of another law names that law (e.g. the authors' clip under the printed PPC)
+    "field of another law": (
+        lambda t: t.replace('kind = "gravity_compensation"', 'kind = "gravity_compensation"\nK = [1.0, 1.0]'),
+        'controller.K: K is a field of kind = "impedance": use that kind',
+    ),
     "wrong type": (lambda t: t.replace("duration = 0.05", 'duration = "long"'), "simulation.duration"),
     "nan mass": (lambda t: t.replace("mass = 0.062", "mass = nan"), "object.mass"),
     "negative mass": (lambda t: t.replace("mass = 0.062", "mass = -1.0"), "object.mass"),

@@ -185,10 +185,21 @@ def _type_hint(errs: list[ErrorDetails]) -> str:
     return f"give {' or '.join(wanted)}, not {_what(got)}{fix}"
 
 
+def _other_law(loc: tuple) -> str:
+    """For a ``controller.<kind>.<field>`` unknown to its kind: the kinds that do have it."""
+    if len(loc) != 3 or loc[0] != "controller" or not isinstance(loc[2], str):
+        return ""
+    kinds = [k for k, spec in CONTROLLERS.items() if k != loc[1] and loc[2] in spec.model_fields]
+    if not kinds:
+        return ""
+    named = " or ".join(f'"{k}"' for k in kinds)
+    return f"{loc[2]} is a field of kind = {named}: use that kind or remove it"
+
+
 def _hint(err: ErrorDetails) -> str:
     t = err["type"]
     if t == "extra_forbidden":
-        return "remove it or check its spelling (unknown keys are rejected)"
+        return _other_law(tuple(err["loc"])) or "remove it or check its spelling (unknown keys are rejected)"
     if t == "missing":
         return "add it"
     if t.endswith("_parsing") or t.endswith("_type"):
