@@ -155,6 +155,21 @@ def _distribution(scn: Scenario, offs: list[np.ndarray]) -> LoadDistribution:
         raise ScenarioError(f"distribution: {e.problems[0].removeprefix('load distribution: ')}") from None
 
 
+def _decision(sim, agents, plant, plant_forcing, distribution, controllers: bool) -> tuple[Decision, list[str]]:
+    """Which implementation runs and why, with the warning a run without the core prints."""
+    if not controllers:
+        return Decision("python", "the scene only (no controllers built)"), []
+    decision = decide(
+        sim.implementation, agents, plant, plant_forcing, distribution, sim.backend, sim.control, sim.integrator
+    )
+    warnings = []
+    if decision.missing == ("the core",):  # the install lacks it: a warning, as every such run says
+        warnings.append(f"running the Python implementation: {decision.reason}")
+    elif sim.implementation is None and decision.implementation == "python":
+        log.info("running the Python implementation: %s", decision.reason)
+    return decision, warnings
+
+
 def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None, controllers: bool = True) -> RunSetup:
     """Build the run; user-level problems raise :class:`~coopmanip.errors.InputError` with one-line messages.
 
@@ -199,16 +214,7 @@ def build_run(scn: Scenario, text: str = "", folder: str | Path | None = None, c
         for i, arm in enumerate(arms)
         if controllers
     ]
-    decision = (
-        decide(sim.implementation, agents, plant, dist.plant, distribution, sim.backend, sim.control, sim.integrator)
-        if controllers
-        else Decision("python", "the scene only (no controllers built)")
-    )
-    warnings = []
-    if decision.missing == ("the core",):  # the install lacks it: a warning, as every such run says
-        warnings.append(f"running the Python implementation: {decision.reason}")
-    elif sim.implementation is None and decision.implementation == "python":
-        log.info("running the Python implementation: %s", decision.reason)
+    decision, warnings = _decision(sim, agents, plant, dist.plant, distribution, controllers)
     config = sim.to_domain(limits, decision.implementation, decision.reason)
     try:
         config.validate(plant)

@@ -292,6 +292,42 @@ def _refine_max(sweep: _Sweep, pts: list[_Point], k: int, value: Callable[[_Poin
     return best
 
 
+def _first_crossing(sweep: _Sweep, pts: list[_Point], value: Callable[[_Point], float]) -> _Point | None:
+    """The refined first point at or above 2 (None: never)."""
+    for k, p in enumerate(pts):
+        if value(p) >= STABILITY_LIMIT:
+            if k == 0:
+                return p
+            t_c = _crossing(sweep, pts[k - 1], p, value)
+            return sweep.at(t_c, pts[k - 1].qs)
+    return None
+
+
+def _axis_margins(sweep: _Sweep, pts: list[_Point], names) -> tuple[AxisMargin, ...]:
+    """Each task axis's largest margin (refined), its first crossing of 2, inertia and gain ranges."""
+    axes = []
+    for j, name in enumerate(names):
+
+        def axis_value(p: _Point, j: int = j) -> float:
+            return float(p.axis_margins[j])
+
+        kmax = int(np.argmax([axis_value(p) for p in pts]))
+        top = _refine_max(sweep, pts, kmax, axis_value)
+        cross = _first_crossing(sweep, pts, axis_value)
+        inertia = [float(p.inertia[j]) for p in pts]
+        axes.append(
+            AxisMargin(
+                name,
+                axis_value(top),
+                top.t,
+                None if cross is None else cross.t,
+                (min(inertia), max(inertia)),
+                (float(pts[0].gain[j]), float(pts[-1].gain[j])),
+            )
+        )
+    return tuple(axes)
+
+
 def sampled_data_estimate(
     rs: RunSetup, n_samples: int = 200, control_rate: float | None = None
 ) -> SampledDataEstimate | None:
@@ -321,42 +357,13 @@ def sampled_data_estimate(
         pts.append(sweep.at(float(t), qs))
         qs = pts[-1].qs
 
-    def first_crossing(value: Callable[[_Point], float]) -> _Point | None:
-        """The refined first point at or above 2 (None: never)."""
-        for k, p in enumerate(pts):
-            if value(p) >= STABILITY_LIMIT:
-                if k == 0:
-                    return p
-                t_c = _crossing(sweep, pts[k - 1], p, value)
-                return sweep.at(t_c, pts[k - 1].qs)
-        return None
-
     def margin(p: _Point) -> float:
         return p.margin
 
-    axes = []
-    for j, name in enumerate(names):
-
-        def axis_value(p: _Point, j: int = j) -> float:
-            return float(p.axis_margins[j])
-
-        kmax = int(np.argmax([axis_value(p) for p in pts]))
-        top = _refine_max(sweep, pts, kmax, axis_value)
-        cross = first_crossing(axis_value)
-        inertia = [float(p.inertia[j]) for p in pts]
-        axes.append(
-            AxisMargin(
-                name,
-                axis_value(top),
-                top.t,
-                None if cross is None else cross.t,
-                (min(inertia), max(inertia)),
-                (float(pts[0].gain[j]), float(pts[-1].gain[j])),
-            )
-        )
+    axes = _axis_margins(sweep, pts, names)
     kmax = int(np.argmax([p.margin for p in pts]))
     top = _refine_max(sweep, pts, kmax, margin)
-    cross = first_crossing(margin)
+    cross = _first_crossing(sweep, pts, margin)
     est = SampledDataEstimate(
         control_rate=rate,
         duration=float(cfg.duration),
@@ -368,7 +375,7 @@ def sampled_data_estimate(
         predicted_exit=None if cross is None else cross.t,
         exit_axis=None if cross is None else names[cross.mode_axis],
         min_control_rate=top.margin * rate / STABILITY_LIMIT,
-        axes=tuple(axes),
+        axes=axes,
         times=tuple(p.t for p in pts),
         margins=tuple(p.margin for p in pts),
     )

@@ -92,6 +92,12 @@ class ContinuousStats:
             "continuous_h_max": self.h_max if self.accepted else float("nan"),
         }
 
+    def summary(self) -> str:
+        return (
+            f"{self.accepted} steps, {self.rejected} rejected, {self.evaluations} evaluations, "
+            f"h in [{self.h_min:.3g}, {self.h_max:.3g}] s"
+        )
+
 
 class _Rhs:
     """``y' = f(t, y)`` of the closed loop from a chart at ``q0`` (see the module docstring)."""
@@ -228,6 +234,14 @@ class _Integrator:
         return _Step(sol.y[:, -1], float(np.min(steps)) if steps.size else t1 - t), t1
 
 
+def _apply_failures(bank: AgentBank, engine: PinocchioEngine, events: EventLog, t: float) -> None:
+    """The failures due by ``t``: a released grasp leaves the plant; each is an event."""
+    for fl in bank.failures_due(t):
+        if fl.mode == "release":
+            engine.release(fl.agent)
+        events.failure(fl, t)
+
+
 def simulate_continuous(
     plant: PlantModel,
     controllers: Sequence,
@@ -258,10 +272,7 @@ def simulate_continuous(
     status, t, k = "completed", 0.0, 0
     wall0 = _time.perf_counter()
     try:
-        for fl in bank.failures_due(0.0):
-            if fl.mode == "release":
-                engine.release(fl.agent)
-            events.failure(fl, 0.0)
+        _apply_failures(bank, engine, events, 0.0)
         xs = bank.start_continuous(0.0, q, v)
         while k < n:
             on_grid = t == k * dt
@@ -286,10 +297,7 @@ def simulate_continuous(
                 events.non_finite(t)
                 status = "diverged"
                 break
-            for fl in bank.failures_due(t):
-                if fl.mode == "release":
-                    engine.release(fl.agent)
-                events.failure(fl, t)
+            _apply_failures(bank, engine, events, t)
     except RunStop as e:
         events.stop(e.event)
         status = e.status
@@ -303,15 +311,7 @@ def simulate_continuous(
     if progress is not None and status != "interrupted":
         progress(1.0)
     s = f.stats
-    log.info(
-        "continuous (%s): %d steps, %d rejected, %d evaluations, h in [%.3g, %.3g] s",
-        config.integrator,
-        s.accepted,
-        s.rejected,
-        s.evaluations,
-        s.h_min,
-        s.h_max,
-    )
+    log.info("continuous (%s): %s", config.integrator, s.summary())
     result = rec.finish(status, events.events, scenario, wall, engine, config, bank.limits, bank.stats)
     result.attrs.update(s.attrs())
     return result

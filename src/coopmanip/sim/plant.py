@@ -202,6 +202,30 @@ def _per_dof(x, n: int, what: str) -> np.ndarray:
     return arr
 
 
+def _grasp_constraints(
+    model: pin.Model, ee: Sequence[int], grasps: Sequence[Grasp], jo: int, baumgarte: tuple[float, float]
+) -> list:
+    """One 6-D weld per grasp: the end-effector frame ``ee[i]`` moved by ``X_EO`` onto the object joint ``jo``."""
+    cms = []
+    for i, (fid, g) in enumerate(zip(ee, grasps)):
+        f = model.frames[fid]
+        cm = pin.RigidConstraintModel(
+            pin.ContactType.CONTACT_6D,
+            model,
+            f.parentJoint,
+            f.placement * g.X_EO,
+            jo,
+            pin.SE3.Identity(),
+            pin.ReferenceFrame.LOCAL,
+        )
+        cm.name = f"grasp{i}"
+        bp = cm.m_baumgarte_parameters
+        bp.Kp, bp.Kd = float(baumgarte[0]), float(baumgarte[1])
+        cm.setBaumgarteCorrectorParameters(bp)
+        cms.append(cm)
+    return cms
+
+
 def build_plant(
     arms: Sequence[ArmModel],
     grasps: Sequence[Grasp],
@@ -246,23 +270,7 @@ def build_plant(
     # appendModel does not carry armature over; the object has none.
     model.armature = np.concatenate(armature + [np.zeros(6)])
     model.gravity = pin.Motion(np.asarray(gravity_W, dtype=float), np.zeros(3))
-    cms = []
-    for i, (fid, g) in enumerate(zip(ee, grasps)):
-        f = model.frames[fid]
-        cm = pin.RigidConstraintModel(
-            pin.ContactType.CONTACT_6D,
-            model,
-            f.parentJoint,
-            f.placement * g.X_EO,
-            jo,
-            pin.SE3.Identity(),
-            pin.ReferenceFrame.LOCAL,
-        )
-        cm.name = f"grasp{i}"
-        bp = cm.m_baumgarte_parameters
-        bp.Kp, bp.Kd = float(baumgarte[0]), float(baumgarte[1])
-        cm.setBaumgarteCorrectorParameters(bp)
-        cms.append(cm)
+    cms = _grasp_constraints(model, ee, grasps, jo, baumgarte)
     iq, iv = model.idx_qs[jo], model.idx_vs[jo]
     coulomb, sf = np.concatenate(coul), None
     if any(np.any(s > 0) for s in static):

@@ -131,6 +131,62 @@ def adaptive_error_figure(result: SimulationResult, agent: int | None, title: st
     return fig
 
 
+_PANEL_WHAT = {
+    "theta": r"$\vartheta_i$, $\vartheta_O$",
+    "theta_i": r"$\vartheta_i$",
+    "theta_O": r"$\vartheta_O$",
+    "d": r"$d_i$, $d_O$",
+}
+_PANEL_TRUTH = {
+    "theta": ("theta_i", "theta_O"),
+    "theta_i": ("theta_i",),
+    "theta_O": ("theta_O",),
+    "d": ("dbar_i", "dbar_O"),
+}
+
+
+def _panel_kind(p: str, tp: Mapping[str, Any]) -> str:
+    """Errors where the true values are given, estimates where not, or both."""
+    modes = {"error" if tp.get(k) is not None else "estimate" for k in _PANEL_TRUTH[p]}
+    if modes == {"error"}:
+        return "adaptation error norms"
+    return "estimate norms (true values not given)" if modes == {"estimate"} else "error / estimate norms"
+
+
+def _agent_param_lines(ax, p: str, part: str, t, i: int, ctrl: Mapping[str, np.ndarray], tp: Mapping[str, Any]) -> None:
+    """Agent ``i``'s line of panel ``p`` for ``part`` (``"theta_i"``: its arm, ``"theta_O"``: the
+    object, dashed when beside the arms' in one panel)."""
+    color = f"C{i % 10}"
+    if part == "theta_i" and p in ("theta", "theta_i"):
+        true = tp["theta_i"][i] if tp.get("theta_i") is not None else None
+        lab = rf"$\|\hat\vartheta_{i} - \vartheta_{i}\|$" if true is not None else rf"$\|\hat\vartheta_{i}\|$"
+        plot_lines(ax, t, _error_norm(ctrl["theta_hat"], true), [lab], color=color, lw=1.2, gid=f"agent{i}")
+    if part == "theta_O" and p in ("theta", "theta_O"):
+        true = tp.get("theta_O")
+        lab = (
+            rf"$\|\hat\vartheta_O - \vartheta_O\|$ (agent {i})"
+            if true is not None
+            else rf"$\|\hat\vartheta_O\|$ (agent {i})"
+        )
+        ls = "--" if p == "theta" else "-"
+        plot_lines(ax, t, _error_norm(ctrl["theta_O_hat"], true), [lab], color=color, lw=1.0, ls=ls, gid=f"agent{i}")
+
+
+def _agent_disturbance_lines(ax, t, i: int, ctrl: Mapping[str, np.ndarray], tp: Mapping[str, Any]) -> None:
+    """Agent ``i``'s disturbance-bound lines: its own ``d_i`` and its estimate of ``d_O`` (dashed)."""
+    color = f"C{i % 10}"
+    d_i = ctrl.get("d_hat")
+    if d_i is not None and d_i.shape[1] > 0:
+        true = tp["dbar_i"][i] if tp.get("dbar_i") is not None else None
+        lab = rf"$\|\hat d_{i} - \bar d_{i}\|$" if true is not None else rf"$\|\hat d_{i}\|$"
+        plot_lines(ax, t, _error_norm(d_i, true), [lab], color=color, lw=1.2, gid=f"agent{i}")
+    d_O = ctrl.get("d_O_hat")
+    if d_O is not None and d_O.shape[1] > 0:
+        true = tp.get("dbar_O")
+        lab = rf"$\|\hat d_O - \bar d_O\|$ (agent {i})" if true is not None else rf"$\|\hat d_O\|$ (agent {i})"
+        plot_lines(ax, t, _error_norm(d_O, true), [lab], color=color, lw=1.0, ls="--", gid=f"agent{i}")
+
+
 def adaptation_figure(
     result: SimulationResult, true_params: Mapping[str, Any] | None, title: str, split_object: bool
 ) -> Figure:
@@ -144,86 +200,19 @@ def adaptation_figure(
     has_d = any(ctrls[i].get("d_hat", np.zeros((len(t), 0))).shape[1] > 0 for i in idx)
     panels = (["theta_i", "theta_O"] if split_object else ["theta"]) + (["d"] if has_d else [])
     fig, axs = new_figure(1, len(panels), (6.2 * len(panels), 4.2), title)
-    colors = [f"C{j}" for j in range(10)]
-    truth = "theta_i" in tp or "theta_O" in tp
-
-    def mode(key):
-        return "error" if tp.get(key) is not None else "estimate"
-
     for p, ax in zip(panels, axs[0]):
-        if p in ("theta", "theta_i"):
+        for part in ("d",) if p == "d" else ("theta_i", "theta_O"):
             for i in idx:
-                true = tp["theta_i"][i] if tp.get("theta_i") is not None else None
-                lab = rf"$\|\hat\vartheta_{i} - \vartheta_{i}\|$" if true is not None else rf"$\|\hat\vartheta_{i}\|$"
-                plot_lines(
-                    ax,
-                    t,
-                    _error_norm(ctrls[i]["theta_hat"], true),
-                    [lab],
-                    color=colors[i % 10],
-                    lw=1.2,
-                    gid=f"agent{i}",
-                )
-        if p in ("theta", "theta_O"):
-            for i in idx:
-                true = tp.get("theta_O")
-                lab = (
-                    rf"$\|\hat\vartheta_O - \vartheta_O\|$ (agent {i})"
-                    if true is not None
-                    else rf"$\|\hat\vartheta_O\|$ (agent {i})"
-                )
-                plot_lines(
-                    ax,
-                    t,
-                    _error_norm(ctrls[i]["theta_O_hat"], true),
-                    [lab],
-                    color=colors[i % 10],
-                    lw=1.0,
-                    ls="--" if p == "theta" else "-",
-                    gid=f"agent{i}",
-                )
-        if p == "d":
-            for i in idx:
-                d_i = ctrls[i].get("d_hat")
-                if d_i is not None and d_i.shape[1] > 0:
-                    true = tp["dbar_i"][i] if tp.get("dbar_i") is not None else None
-                    lab = rf"$\|\hat d_{i} - \bar d_{i}\|$" if true is not None else rf"$\|\hat d_{i}\|$"
-                    plot_lines(ax, t, _error_norm(d_i, true), [lab], color=colors[i % 10], lw=1.2, gid=f"agent{i}")
-                d_O = ctrls[i].get("d_O_hat")
-                if d_O is not None and d_O.shape[1] > 0:
-                    true = tp.get("dbar_O")
-                    lab = (
-                        rf"$\|\hat d_O - \bar d_O\|$ (agent {i})"
-                        if true is not None
-                        else rf"$\|\hat d_O\|$ (agent {i})"
-                    )
-                    plot_lines(
-                        ax, t, _error_norm(d_O, true), [lab], color=colors[i % 10], lw=1.0, ls="--", gid=f"agent{i}"
-                    )
-        what = {
-            "theta": r"$\vartheta_i$, $\vartheta_O$",
-            "theta_i": r"$\vartheta_i$",
-            "theta_O": r"$\vartheta_O$",
-            "d": r"$d_i$, $d_O$",
-        }[p]
-        keys = {
-            "theta": ("theta_i", "theta_O"),
-            "theta_i": ("theta_i",),
-            "theta_O": ("theta_O",),
-            "d": ("dbar_i", "dbar_O"),
-        }[p]
-        modes = {mode(k) for k in keys}
-        kind = (
-            "adaptation error norms"
-            if modes == {"error"}
-            else ("estimate norms (true values not given)" if modes == {"estimate"} else "error / estimate norms")
-        )
-        ax.set_title(f"({'abc'[panels.index(p)]}) {kind}: {what}", fontsize=9)
+                if p == "d":
+                    _agent_disturbance_lines(ax, t, i, ctrls[i], tp)
+                else:
+                    _agent_param_lines(ax, p, part, t, i, ctrls[i], tp)
+        ax.set_title(f"({'abc'[panels.index(p)]}) {_panel_kind(p, tp)}: {_PANEL_WHAT[p]}", fontsize=9)
         ax.set_xlabel(TIME_LABEL)
         ax.set_ylabel(r"norm [SI, mixed units]" if p != "d" else "norm [N | N m per regressor unit]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    if not truth:
+    if "theta_i" not in tp and "theta_O" not in tp:
         log.debug("adaptation figure without true parameters: plotting the estimates' norms")
     return mark_figure(fig, result.events)
 

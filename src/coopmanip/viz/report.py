@@ -144,26 +144,13 @@ def write_html(path: str | os.PathLike, text: str) -> Path:
     return path
 
 
-def render_report(
-    title: str,
-    claims: Sequence[Claim],
-    scenario_table: Sequence[Mapping[str, str]] = (),
-    figures: Mapping[str, Sequence[Path]] | None = None,
-    notes: Sequence[str] = (),
-    captions: Mapping[str, str] | None = None,
-    tables: Mapping[str, Sequence[Mapping[str, str]]] | None = None,
-    views: Mapping[str, str] | None = None,
-) -> str:
-    """The report's HTML text (see :func:`write_report`). Reads and embeds the figures."""
-    from .. import __version__
-
-    figures = dict(figures or {})
-    captions = dict(captions or {})
-    # Each PNG is embedded once; claims link to it. Figures named only by claims get their own section.
+def _figure_sections(
+    figures: Mapping[str, Sequence[Path]], claims: Sequence[Claim]
+) -> tuple[list[tuple[str, list[Path]]], dict[Path, str], dict[Path, str]]:
+    """``(sections, anchors, embedded)``: each PNG is embedded once, claims link to it; figures
+    named only by claims get their own section."""
     anchors: dict[Path, str] = {}
-    sections: list[tuple[str, list[Path]]] = []
-    for sec, paths in figures.items():
-        sections.append((str(sec), [Path(p) for p in paths]))
+    sections: list[tuple[str, list[Path]]] = [(str(sec), [Path(p) for p in paths]) for sec, paths in figures.items()]
     extra = [
         Path(p)
         for c in claims
@@ -179,7 +166,11 @@ def render_report(
             if key not in anchors:
                 anchors[key] = f"fig-{len(anchors) + 1}"
                 embedded[key] = _read_png(p)
+    return sections, anchors, embedded
 
+
+def _claims_html(claims: Sequence[Claim], anchors: Mapping[Path, str]) -> list[str]:
+    """The claims' heading, their verdict counts and table."""
     counts = {"ok": 0, "fail": 0, "na": 0}
     rows = []
     for n, c in enumerate(claims, 1):
@@ -191,7 +182,81 @@ def render_report(
             f"<td>{_e(c.control_model)}</td>"
             f'<td class="verdict {cls}">{_e(text)}</td><td>{_e(c.note)}</td><td>{links}</td></tr>'
         )
+    out = [
+        "<h2>Claims</h2>",
+        (
+            f'<p><span class="badge ok">holds: {counts["ok"]}</span>'
+            f'<span class="badge fail">does not hold: {counts["fail"]}</span>'
+            f'<span class="badge na">not evaluated: {counts["na"]}</span></p>'
+        ),
+    ]
+    if not rows:
+        return [*out, "<p>No claims.</p>"]
+    head = (
+        "<thead><tr><th>#</th><th>Paper statement</th><th>Our number</th><th>Control model</th>"
+        "<th>Verdict</th><th>Note</th><th>Figures</th></tr></thead>"
+    )
+    return [*out, "<table>", head, "<tbody>", *rows, "</tbody>", "</table>"]
 
+
+def _table_html(heading: str, table: Sequence[Mapping[str, str]]) -> list[str]:
+    """One headed table, its columns the union of the rows' keys in order."""
+    cols = list(dict.fromkeys(k for row in table for k in row))
+    out = [
+        f"<h2>{_e(heading)}</h2>",
+        "<table>",
+        "<thead><tr>" + "".join(f"<th>{_e(k)}</th>" for k in cols) + "</tr></thead>",
+        "<tbody>",
+    ]
+    out += ["<tr>" + "".join(f"<td>{_e(row.get(k, ''))}</td>" for k in cols) + "</tr>" for row in table]
+    return [*out, "</tbody>", "</table>"]
+
+
+def _figures_html(sections, anchors, embedded, captions: Mapping[str, str]) -> list[str]:
+    out = []
+    for sec, paths in sections:
+        out.append(f"<h2>{_e(sec)}</h2>")
+        done = set()
+        for p in paths:
+            key = p.resolve()
+            if key in done:
+                continue
+            done.add(key)
+            cap = captions.get(p.name)
+            out.append(
+                f'<figure id="{anchors[key]}"><img src="{embedded[key]}" alt="{_e(p.name)}">'
+                f"<figcaption>{_e(p.name)}{': ' + _e(cap) if cap else ''}</figcaption></figure>"
+            )
+    return out
+
+
+def _views_html(views: Mapping[str, str]) -> list[str]:
+    # The 3-D views are files beside the report (one per scenario, 1 to 15 MB each: too
+    # large to inline all), embedded by <iframe> and linked for a full window.
+    out = ["<h2>3-D views (drag to orbit; Open Controls, Animations: play, pause, time)</h2>"]
+    for name, href in views.items():
+        out.append(
+            f'<figure class="view3d"><iframe src="{_e(href)}" title="{_e(name)}" width="100%" height="480" '
+            f'loading="lazy"></iframe><figcaption>{_e(name)}: <a href="{_e(href)}">{_e(href)}</a>'
+            "</figcaption></figure>"
+        )
+    return out
+
+
+def render_report(
+    title: str,
+    claims: Sequence[Claim],
+    scenario_table: Sequence[Mapping[str, str]] = (),
+    figures: Mapping[str, Sequence[Path]] | None = None,
+    notes: Sequence[str] = (),
+    captions: Mapping[str, str] | None = None,
+    tables: Mapping[str, Sequence[Mapping[str, str]]] | None = None,
+    views: Mapping[str, str] | None = None,
+) -> str:
+    """The report's HTML text (see :func:`write_report`). Reads and embeds the figures."""
+    from .. import __version__
+
+    sections, anchors, embedded = _figure_sections(dict(figures or {}), claims)
     out = [
         "<!DOCTYPE html>",
         '<html lang="en">',
@@ -208,63 +273,14 @@ def render_report(
             f'<p class="meta">Generated by coopmanip {_e(__version__)} on '
             f"{_e(_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'))}.</p>"
         ),
-        "<h2>Claims</h2>",
-        (
-            f'<p><span class="badge ok">holds: {counts["ok"]}</span>'
-            f'<span class="badge fail">does not hold: {counts["fail"]}</span>'
-            f'<span class="badge na">not evaluated: {counts["na"]}</span></p>'
-        ),
+        *_claims_html(claims, anchors),
     ]
-    if rows:
-        out += [
-            "<table>",
-            (
-                "<thead><tr><th>#</th><th>Paper statement</th><th>Our number</th><th>Control model</th>"
-                "<th>Verdict</th><th>Note</th><th>Figures</th></tr></thead>"
-            ),
-            "<tbody>",
-            *rows,
-            "</tbody>",
-            "</table>",
-        ]
-    else:
-        out.append("<p>No claims.</p>")
     for heading, table in (("Scenarios", scenario_table), *(tables or {}).items()):
-        if not table:
-            continue
-        cols = list(dict.fromkeys(k for row in table for k in row))
-        out += [
-            f"<h2>{_e(heading)}</h2>",
-            "<table>",
-            "<thead><tr>" + "".join(f"<th>{_e(k)}</th>" for k in cols) + "</tr></thead>",
-            "<tbody>",
-        ]
-        for row in table:
-            out.append("<tr>" + "".join(f"<td>{_e(row.get(k, ''))}</td>" for k in cols) + "</tr>")
-        out += ["</tbody>", "</table>"]
-    for sec, paths in sections:
-        out.append(f"<h2>{_e(sec)}</h2>")
-        done = set()
-        for p in paths:
-            key = p.resolve()
-            if key in done:
-                continue
-            done.add(key)
-            cap = captions.get(p.name)
-            out.append(
-                f'<figure id="{anchors[key]}"><img src="{embedded[key]}" alt="{_e(p.name)}">'
-                f"<figcaption>{_e(p.name)}{': ' + _e(cap) if cap else ''}</figcaption></figure>"
-            )
+        if table:
+            out += _table_html(heading, table)
+    out += _figures_html(sections, anchors, embedded, dict(captions or {}))
     if views:
-        # The 3-D views are files beside the report (one per scenario, 1 to 15 MB each: too
-        # large to inline all), embedded by <iframe> and linked for a full window.
-        out.append("<h2>3-D views (drag to orbit; Open Controls, Animations: play, pause, time)</h2>")
-        for name, href in views.items():
-            out.append(
-                f'<figure class="view3d"><iframe src="{_e(href)}" title="{_e(name)}" width="100%" height="480" '
-                f'loading="lazy"></iframe><figcaption>{_e(name)}: <a href="{_e(href)}">{_e(href)}</a>'
-                "</figcaption></figure>"
-            )
+        out += _views_html(views)
     if notes:
         out += ["<h2>Notes</h2>", '<ul class="notes">', *(f"<li>{_e(n)}</li>" for n in notes), "</ul>"]
     out += ["</body>", "</html>", ""]
