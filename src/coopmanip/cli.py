@@ -553,8 +553,11 @@ def _demo(_: argparse.Namespace) -> int:
 
 EXIT_CODES = """exit status:
   0    done
-  1    a run stopped by a controller (a funnel left) or diverged; its results are written
-  2    bad input (scenario, robot, grasp, output folder, ...): one line naming the field and the fix
+  1    a run stopped by a controller (a funnel left), diverged, or unphysical (a grasp drifted open,
+       an internal wrench beyond the arms' bound); its results are written
+  2    bad input (scenario, robot, grasp, output folder, ...): one line naming the field and the fix;
+       also an environment fault (disk full, read-only or missing folder, no permission): one line
+       naming the path and the cause, earlier results left intact
   3    internal error (a bug): one line; the traceback with -v
   130  interrupted (Ctrl-C or SIGTERM); run keeps what was simulated, status "interrupted"."""
 
@@ -758,6 +761,22 @@ def _on_sigterm(signum, frame) -> None:
     raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: a run keeps what it simulated
 
 
+def _environment_fault(e: BaseException) -> str | None:
+    """The one-line message of an environment fault (:func:`~coopmanip.io.outputs.environment_fault`)
+    anywhere in ``e``'s chain of causes, or None (a bug)."""
+    from .io.outputs import environment_fault
+
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        msg = environment_fault(cur)
+        if msg is not None:
+            return msg
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
 def _quiet_stdout() -> None:
     """After a closed pipe: stdout to devnull, so that the interpreter's final flush does not fail
     again (the Python docs' recipe, signal module, "Note on SIGPIPE")."""
@@ -798,6 +817,11 @@ def _main(argv: list[str] | None) -> int:
         print("coopmanip: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as e:
+        fault = _environment_fault(e)
+        if fault is not None:  # a full disk, a read-only folder, ...: not a bug
+            if args.verbose:
+                traceback.print_exc()
+            return _err(fault)
         if args.verbose:
             traceback.print_exc()
         print(

@@ -4,7 +4,9 @@
   centroid condition, IK at the initial pose; gains finite and positive (schema);
 * no two arms share a base position or a grasp point (closer than 1 mm);
 * IK of every arm along the whole desired trajectory (``n_samples`` samples, 200 by
-  default: every ``duration / 199`` s, 0.2 s for the paper's 40 s runs), with the worst
+  default: every ``duration / 199`` s, 0.2 s for the paper's 40 s runs), each grasp closed
+  also in the coordinates the arm's task does not control (a planar arm's grasp must stay in
+  its plane: :func:`~coopmanip.models.arm.off_task_error`), with the worst
   task-Jacobian condition number, smallest manipulability and smallest joint-limit margin;
 * collisions at the same samples, with the robots' URDF collision geometry
   (:mod:`coopmanip.models.collision`): arm-arm (bases included: footprints),
@@ -45,6 +47,7 @@ from ..models.arm import (
     jacobian_condition,
     joint_label,
     manipulability,
+    off_task_error,
     task_jacobian,
 )
 from ..models.collision import Clearance, arm_geometry, object_body, scene_clearances
@@ -126,15 +129,78 @@ class _Samples:
     X_WO: list[pin.SE3] = field(default_factory=list)
 
 
+@dataclass
+class _Kinematics:
+    """Per arm along the sweep: the worst task-Jacobian condition number, the smallest
+    manipulability, the smallest joint-limit margin (rad) and its joint."""
+
+    cond: list[float]
+    manip: list[float]
+    margin: list[float]
+    joint: list[int]
+
+    @staticmethod
+    def create(n: int) -> _Kinematics:
+        return _Kinematics([0.0] * n, [np.inf] * n, [np.inf] * n, [0] * n)
+
+    def add(self, i: int, arm: ArmModel, d: ArmData, q: np.ndarray, c: float) -> None:
+        self.cond[i] = max(self.cond[i], c)
+        self.manip[i] = min(self.manip[i], manipulability(arm, d, q))
+        lo, hi = arm.position_lower, arm.position_upper
+        fin = np.isfinite(lo) & np.isfinite(hi)
+        if np.any(fin):
+            gap = np.where(fin, np.minimum(q - lo, hi - q), np.inf)
+            k = int(np.argmin(gap))
+            if gap[k] < self.margin[i]:
+                self.margin[i], self.joint[i] = float(gap[k]), k
+
+
+def _sample_ik(rs: RunSetup, rep: CheckReport, datas: list, qs: list, t: float, X: pin.SE3, kin: _Kinematics) -> bool:
+    """IK of every arm onto its grasp at object pose ``X`` (time ``t``, s), warm-started from
+    ``qs`` (updated); False (with the problem on ``rep``) when an arm cannot reach or close its
+    grasp there or passes near a singularity."""
+    for i, (arm, d, g) in enumerate(zip(rs.arms, datas, rs.grasps)):
+        res = inverse_kinematics(arm, d, X * g.X_OE, qs[i], tol=1e-9)
+        if not res.success:
+            c = jacobian_condition(arm, d, res.q)
+            if c > MAX_CONDITION:
+                rep.problem(
+                    f"arm {i} ({arm.name}): the desired trajectory goes through a kinematic singularity at "
+                    f"t = {t:.2f} s (best IK: error {res.error:.2g}, condition number {c:.3g}); move the base "
+                    "or change the trajectory"
+                )
+            else:
+                rep.problem(
+                    f"arm {i} ({arm.name}): cannot reach its grasp at t = {t:.2f} s of the desired "
+                    f"trajectory ({res.message}); move its base or change the trajectory"
+                )
+            return False
+        miss = off_task_error(arm, d, res.q, X * g.X_OE)
+        if not miss.closes:
+            rep.problem(
+                f"arm {i} ({arm.name}): its grasp cannot be closed at t = {t:.2f} s of the desired trajectory: "
+                f"the end effector is {miss.describe()}, outside the {arm.task.name} coordinates the arm "
+                "moves in; keep the trajectory in the arms' plane of motion or use spatial arms"
+            )
+            return False
+        qs[i] = res.q
+        c = jacobian_condition(arm, d, res.q)
+        kin.add(i, arm, d, res.q, c)
+        if c > MAX_CONDITION:
+            rep.problem(
+                f"arm {i} ({arm.name}): the desired trajectory passes near a singularity at t = {t:.2f} s "
+                f"(task Jacobian condition number {c:.3g} > {MAX_CONDITION:g}); move the base or the grasp"
+            )
+            return False
+    return True
+
+
 def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> _Samples:
     scn = rs.scenario
     ts = np.linspace(0.0, scn.simulation.duration, n_samples)
     datas = [a.create_data() for a in rs.arms]
     qs = [rs.q0[rs.plant.q_slices[i]].copy() for i in range(len(rs.arms))]
-    worst_cond = [0.0] * len(rs.arms)
-    min_manip = [np.inf] * len(rs.arms)
-    min_margin = [np.inf] * len(rs.arms)
-    margin_joint = [0] * len(rs.arms)
+    kin = _Kinematics.create(len(rs.arms))
     need = [np.zeros(a.nv) for a in rs.arms]
     theta_O = rs.obj_nominal.parameters()
     out = _Samples()
@@ -142,39 +208,8 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> _Sample
         ds = rs.trajectory.sample(t)
         X = ds.X
         R = X.rotation
-        for i, (arm, d, g) in enumerate(zip(rs.arms, datas, rs.grasps)):
-            res = inverse_kinematics(arm, d, X * g.X_OE, qs[i], tol=1e-9)
-            if not res.success:
-                c = jacobian_condition(arm, d, res.q)
-                if c > MAX_CONDITION:
-                    rep.problem(
-                        f"arm {i} ({arm.name}): the desired trajectory goes through a kinematic singularity at "
-                        f"t = {t:.2f} s (best IK: error {res.error:.2g}, condition number {c:.3g}); move the base "
-                        "or change the trajectory"
-                    )
-                else:
-                    rep.problem(
-                        f"arm {i} ({arm.name}): cannot reach its grasp at t = {t:.2f} s of the desired "
-                        f"trajectory ({res.message}); move its base or change the trajectory"
-                    )
-                return out
-            qs[i] = res.q
-            c = jacobian_condition(arm, d, res.q)
-            worst_cond[i] = max(worst_cond[i], c)
-            min_manip[i] = min(min_manip[i], manipulability(arm, d, res.q))
-            lo, hi = arm.position_lower, arm.position_upper
-            fin = np.isfinite(lo) & np.isfinite(hi)
-            if np.any(fin):
-                gap = np.where(fin, np.minimum(res.q - lo, hi - res.q), np.inf)
-                k = int(np.argmin(gap))
-                if gap[k] < min_margin[i]:
-                    min_margin[i], margin_joint[i] = float(gap[k]), k
-            if c > MAX_CONDITION:
-                rep.problem(
-                    f"arm {i} ({arm.name}): the desired trajectory passes near a singularity at t = {t:.2f} s "
-                    f"(task Jacobian condition number {c:.3g} > {MAX_CONDITION:g}); move the base or the grasp"
-                )
-                return out
+        if not _sample_ik(rs, rep, datas, qs, float(t), X, kin):
+            return out
         out.times.append(float(t))
         out.qs.append([q.copy() for q in qs])
         out.X_WO.append(X)
@@ -193,26 +228,30 @@ def _trajectory_sweep(rs: RunSetup, rep: CheckReport, n_samples: int) -> _Sample
             need[i] = np.maximum(need[i], np.abs(tau))
     for i, arm in enumerate(rs.arms):
         rep.info.append(
-            f"arm {i} ({arm.name}): worst condition number {worst_cond[i]:.3g}, smallest manipulability "
-            f"{min_manip[i]:.3g}, smallest joint-limit margin {min_margin[i]:.3g} rad "
-            f"({joint_label(arm, margin_joint[i])}) along the trajectory"
+            f"arm {i} ({arm.name}): worst condition number {kin.cond[i]:.3g}, smallest manipulability "
+            f"{kin.manip[i]:.3g}, smallest joint-limit margin {kin.margin[i]:.3g} rad "
+            f"({joint_label(arm, kin.joint[i])}) along the trajectory"
         )
-        lim = rs.torque_limits[i]
-        how = "minimum-norm joint motion, " if arm.is_redundant else ""
-        if np.any(need[i] > lim):
-            j = int(np.argmax(need[i] / lim))
-            rep.warnings.append(
-                f"arm {i}: following the desired trajectory exactly needs {need[i][j]:.4g} N m at "
-                f"{joint_label(arm, j)} (limit {lim[j]:.4g} N m), nominal model, {how}no disturbances"
-            )
-        else:
-            j = int(np.argmax(need[i] / lim))
-            rep.info.append(
-                f"arm {i}: exact tracking needs at most {need[i][j] / lim[j]:.1%} of the torque limits, at "
-                f"{joint_label(arm, j)} ({need[i][j]:.3g} of {lim[j]:.3g} N m; nominal inverse dynamics, {how}"
-                "no disturbances)"
-            )
+        _torque_need(rs, rep, i, need[i])
     return out
+
+
+def _torque_need(rs: RunSetup, rep: CheckReport, i: int, need: np.ndarray) -> None:
+    """Arm ``i``'s exact-tracking torque need (N m) against its limits: a warning or an info line."""
+    arm, lim = rs.arms[i], rs.torque_limits[i]
+    how = "minimum-norm joint motion, " if arm.is_redundant else ""
+    j = int(np.argmax(need / lim))
+    if np.any(need > lim):
+        rep.warnings.append(
+            f"arm {i}: following the desired trajectory exactly needs {need[j]:.4g} N m at "
+            f"{joint_label(arm, j)} (limit {lim[j]:.4g} N m), nominal model, {how}no disturbances"
+        )
+    else:
+        rep.info.append(
+            f"arm {i}: exact tracking needs at most {need[j] / lim[j]:.1%} of the torque limits, at "
+            f"{joint_label(arm, j)} ({need[j]:.3g} of {lim[j]:.3g} N m; nominal inverse dynamics, {how}"
+            "no disturbances)"
+        )
 
 
 def _distinct_arms(rs: RunSetup, rep: CheckReport) -> None:

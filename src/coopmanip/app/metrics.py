@@ -6,12 +6,12 @@ import numpy as np
 
 from ..conventions import rotation_angle_between
 from ..io.results import SimulationResult
+from ..sim.events import CONTINUING, PHYSICS, UNPHYSICAL
 
 __all__ = ["SCALAR_METRICS", "STEADY_FRACTION", "compute_metrics", "steady_window"]
 
 #: The steady window is the last ``STEADY_FRACTION`` of the planned duration.
 STEADY_FRACTION = 0.1
-_NOT_STOPS = ("agent_failure", "constraint_drift")  # events a run goes on after
 _STOP_RATIO = {"e_s": "funnel_ratio_max", "e_v": "velocity_funnel_ratio_max"}  # a funnel exit's quantity
 
 #: The scalar metrics of :func:`compute_metrics` (a sweep's metric columns), name -> unit ("" for a ratio
@@ -48,7 +48,9 @@ def steady_window(r: SimulationResult) -> tuple[tuple[float, float] | None, str 
     The window is the last :data:`STEADY_FRACTION` of the planned duration
     (``attrs["duration_s"]``; files without it: the logged span of a completed
     run). A run that stopped before its end (any status but ``completed``) has
-    no steady errors, with the reason saying when it stopped.
+    no steady errors, with the reason saying when it stopped; an ``unphysical`` run
+    (:data:`~coopmanip.sim.events.UNPHYSICAL`: it ran to its end, but a grasp drifted open or an
+    internal wrench went beyond the arms' bound) has none either, its first such event the reason.
     """
     T = len(r.time)
     if T == 0:
@@ -62,8 +64,11 @@ def steady_window(r: SimulationResult) -> tuple[tuple[float, float] | None, str 
     planned = float(planned)
     t0 = float(r.time[0]) + (1.0 - STEADY_FRACTION) * (planned - float(r.time[0]))
     last = f"last {STEADY_FRACTION * (planned - float(r.time[0])):.3g} s"
+    if r.status == UNPHYSICAL:  # it ran to its end, but not as the rigid chain it simulates
+        first = next((e for e in r.events if e.kind in PHYSICS), None)
+        return None, f"run unphysical: {first.message if first else 'its physics left the valid range'}"
     if r.status != "completed":
-        stops = [e.time for e in r.events if np.isfinite(e.time) and e.kind not in _NOT_STOPS]
+        stops = [e.time for e in r.events if np.isfinite(e.time) and e.kind not in CONTINUING]
         stop = stops[0] if stops else t_end
         if stop < t0:
             return None, f"run {r.status} at {stop:.3g} s, before the steady window ({last}, from {t0:.3g} s) began"

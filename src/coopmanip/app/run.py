@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.outputs import BadInput, commit_output, discard_output, prepare_output
+from ..io.outputs import BadInput, commit_output, discard_output, prepare_output, safe_name
 from ..io.results import Event, SimulationResult
+from ..sim.config import MAX_DURATION
 from ..sim.runner import simulate
 from ..viz import scenario_figures
 from .build import RunSetup, build_run
@@ -59,8 +60,8 @@ def with_duration(scn: Scenario, duration: float | None) -> Scenario:
     """``scn`` with its simulated duration replaced (s); ``None`` keeps it."""
     if duration is None:
         return scn
-    if not (np.isfinite(duration) and duration > 0):
-        raise BadInput(f"--duration {duration}: give a positive number of seconds")
+    if not (np.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise BadInput(f"--duration {duration:g}: give a positive number of seconds, at most {MAX_DURATION:g} (a day)")
     return scn.model_copy(update={"simulation": scn.simulation.model_copy(update={"duration": float(duration)})})
 
 
@@ -128,7 +129,7 @@ def _draw_run(folder: Path, res: SimulationResult, scn: Scenario, rs: RunSetup, 
         scenario_figures(
             res,
             folder / "figures",
-            name=scn.name,
+            name=safe_name(scn.name, "run"),  # figure files are NAME_<figure>.png: inside figures/
             family=scn.outputs.figures,
             controller=scn.controller.kind,
             true_params=rs.true_params,

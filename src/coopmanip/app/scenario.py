@@ -10,11 +10,12 @@ from __future__ import annotations
 import json
 import logging
 import tomllib
+import unicodedata
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from .controllers import CONTROLLERS, ControllerSpec
 from .specs import (
@@ -38,6 +39,8 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "MAX_ERRORS",
+    "MAX_NAME",
+    "printable_name",
     "validation_problems",
     "ScenarioError",
     "Scenario",
@@ -47,6 +50,25 @@ __all__ = [
     "builtin_scenarios",
     "scenario_text",
 ]
+
+
+#: The longest scenario or sweep ``name`` accepted (characters).
+MAX_NAME = 200
+
+
+def printable_name(v: str) -> str:
+    """A scenario's or sweep's ``name``: one line of printable text, at most :data:`MAX_NAME`
+    characters (ValueError otherwise). It is shown in messages and pages, and put into file
+    names only through :func:`~coopmanip.io.outputs.safe_name`."""
+    bad = sorted({c for c in v if unicodedata.category(c) in ("Cc", "Cf", "Cs", "Zl", "Zp")})
+    if bad:
+        shown = ", ".join(f"U+{ord(c):04X}" for c in bad[:3])
+        raise ValueError(f"contains control characters ({shown}); use printable text on one line")
+    if not v.strip():
+        raise ValueError("is empty; give the scenario a name")
+    if len(v) > MAX_NAME:
+        raise ValueError(f"is {len(v)} characters long; give at most {MAX_NAME}")
+    return v
 
 
 class Scenario(_Spec):
@@ -65,6 +87,11 @@ class Scenario(_Spec):
     simulation: SimulationSpec
     outputs: OutputSpec = OutputSpec()
     check: CheckSpec = CheckSpec()
+
+    @field_validator("name")
+    @classmethod
+    def _printable(cls, v: str) -> str:
+        return printable_name(v)
 
     @model_validator(mode="after")
     def _sizes(self):

@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 from ..control.ppc import Funnel
 from ..conventions import matrix_from_quat, matrix_from_rpy
 from ..errors import InputError
-from ..models.object import RigidObject, box
+from ..models.object import RigidObject, box, mass_problem, size_problem
 from ..models.trajectory import ConstantPose, EulerSinusoid, MinimumJerkWaypoints, Trajectory
 from ..sim.config import AgentFailure, SensorModel, SimulationConfig
 
@@ -41,6 +41,7 @@ __all__ = [
     "SensorSpec",
     "FailureSpec",
     "SimulationSpec",
+    "MIN_CONTROL_CALLS",
     "OutputSpec",
     "CheckSpec",
     "TRAJECTORY_KINDS",
@@ -150,6 +151,7 @@ class ArmTruthSpec(_Spec):
     (sim/friction.py), at rest below ``stick_velocity`` (rad/s)."""
 
     positive_fields = frozenset({"stick_velocity"})
+    nonnegative_fields = frozenset({"armature"})
     link_mass_scale: float | list[float] = 1.0
     viscous_friction: float | list[float] = 0.0
     coulomb_friction: float | list[float] = 0.0
@@ -161,8 +163,8 @@ class ArmTruthSpec(_Spec):
     @classmethod
     def _pos(cls, v):
         _finite(v)
-        if np.any(np.asarray(v) <= 0):
-            raise ValueError("must be positive")
+        if np.any(np.asarray(v) <= 0) or np.any(np.asarray(v) > 1e3):
+            raise ValueError("must be within (0, 1000] (a factor on the URDF's link masses; 1000x is a typo)")
         return v
 
     @field_validator("viscous_friction", "coulomb_friction", "static_friction")
@@ -197,15 +199,17 @@ class InertiaSpec(_Spec):
     @field_validator("mass")
     @classmethod
     def _mass(cls, v):
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise ValueError("must be a positive number of kg")
+        why = mass_problem(v) if v is not None else None
+        if why is not None:
+            raise ValueError(why)
         return v
 
     @field_validator("size")
     @classmethod
     def _size(cls, v):
-        if v is not None and not all(math.isfinite(s) and s > 0 for s in v):
-            raise ValueError("must be three positive lengths in m")
+        why = size_problem(v) if v is not None else None
+        if why is not None:
+            raise ValueError(why)
         return v
 
     _fin = field_validator("inertia", "com")(lambda v: v if v is None else _finite(v))
@@ -226,6 +230,7 @@ class ObjectSpec(InertiaSpec):
             raise ValueError("mass is required (kg)")
         if self.size is None and self.inertia is None:
             raise ValueError("give size (box) or inertia")
+        self.nominal_domain(self.to_domain())  # the rigid-body rules (inertia, com), written once there
         return self
 
     def to_domain(self) -> RigidObject:
@@ -391,6 +396,26 @@ class FailureSpec(_Spec):
         return AgentFailure(self.agent, self.time, self.mode)
 
 
+#: The fewest control calls a sampled run may make: with fewer, the first command is held for
+#: most of the run and the loop is open (``control_rate = 0.1`` Hz in a 0.5 s run calls once).
+MIN_CONTROL_CALLS = 5
+
+
+def _enough_control_calls(config: SimulationConfig) -> None:
+    if config.control != "sampled":
+        return
+    every = config.control_every()
+    calls = -(-config.n_steps // every)
+    if calls < MIN_CONTROL_CALLS:
+        rate = 1.0 / (every * config.dt)
+        need = MIN_CONTROL_CALLS / config.duration
+        raise InputError(
+            f"control_rate {rate:.4g} Hz makes {calls} control call(s) in {config.duration:g} s, fewer than the "
+            f"{MIN_CONTROL_CALLS} a closed loop needs (the first command would be held, open loop); give "
+            f"control_rate >= {need:.3g} Hz or a longer duration"
+        )
+
+
 class SimulationSpec(_Spec):
     """``duration`` (s), integration ``dt`` (s), ``control_rate`` (Hz, default 1/dt),
     ``torque_limit``: "urdf", one number (N m, all joints), or one list per agent;
@@ -406,6 +431,8 @@ class SimulationSpec(_Spec):
     under the error tolerances ``rtol``, ``atol``; ``dt`` is then the logging
     grid; docs/plant.md, "Continuous-time control")."""
 
+    positive_fields = frozenset({"control_rate", "drift_tolerance"})
+    nonnegative_fields = frozenset({"log_dense_until"})
     duration: float
     dt: float = 1e-3
     control_rate: float | None = None
@@ -437,7 +464,7 @@ class SimulationSpec(_Spec):
         """The loop's settings, with per-agent ``torque_limits`` (N m) and, when the
         scenario leaves it open, the ``implementation`` resolved by the caller."""
         same = {f.name for f in dataclasses.fields(SimulationConfig)} & set(type(self).model_fields)
-        return SimulationConfig(
+        config = SimulationConfig(
             **{
                 k: getattr(self, k)
                 for k in same
@@ -448,6 +475,8 @@ class SimulationSpec(_Spec):
             failures=[f.to_domain() for f in self.failures],
             torque_limits=torque_limits,
         )
+        _enough_control_calls(config)
+        return config
 
 
 class CheckSpec(_Spec):

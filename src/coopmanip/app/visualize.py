@@ -24,7 +24,16 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from ..io.outputs import BadInput, atomic_write
+from ..io.outputs import (
+    BadInput,
+    atomic_write,
+    claim_file,
+    commit_output,
+    discard_output,
+    inside,
+    prepare_output,
+    safe_name,
+)
 from ..io.results import SimulationResult
 from ..sim.engines import mujoco_engine_scene
 from ..sim.mujoco_scene import MujocoScene, set_state
@@ -106,66 +115,84 @@ def _assets_dir(out: Path) -> Path:
     return out.with_name(f"{out.stem}_assets")
 
 
+def _mesh_files(meshes) -> list[str]:
+    """One STL file name per mesh, from its name made safe (:func:`~coopmanip.io.outputs.safe_name`:
+    a URDF's mesh named ``../x`` stays in the mesh folder), unique."""
+    names: list[str] = []
+    for k, mesh in enumerate(meshes):
+        stem = safe_name(mesh.name, f"mesh{k}", max_bytes=200)
+        name, n = f"{stem}.stl", 1
+        while name in names:
+            n += 1
+            name = f"{stem}-{n}.stl"
+        names.append(name)
+    return names
+
+
+def _write_scene(spec, scene: MujocoScene, work: Path, xml_name: str, assets: str) -> mujoco.MjModel:
+    """The scene's meshes as STL into ``work/assets/`` and its XML as ``work/xml_name``
+    (``meshdir`` = ``assets``, relative to the XML's folder), loaded back from there and checked
+    to be the same model."""
+    meshes = list(spec.meshes)
+    (work / assets).mkdir(parents=True)
+    for mesh, fname in zip(meshes, _mesh_files(meshes)):
+        V = np.asarray(mesh.uservert, dtype=float).reshape(-1, 3)
+        F = np.asarray(mesh.userface, dtype=np.int64).reshape(-1, 3)
+        write_stl(inside(work / assets, fname), V, F)
+        mesh.file = fname
+        mesh.uservert = np.zeros(0)
+        mesh.userface = np.zeros(0, dtype=np.int32)
+    spec.meshdir = assets
+    spec.modelfiledir = str(work)
+    spec.compile()
+    with _full_xml_precision():
+        (work / xml_name).write_text(spec.to_xml())
+    model = mujoco.MjModel.from_xml_path(str(work / xml_name))
+    if (model.nq, model.nv, model.nbody) != (scene.model.nq, scene.model.nv, scene.model.nbody):
+        raise RuntimeError("export_mjcf: the written XML does not load back as the same model")
+    return model
+
+
 def export_mjcf(scn: Scenario, text: str, out: str | os.PathLike, overwrite: bool = False) -> MjcfExport:
     """Write the MuJoCo backend's scene of ``scn`` to ``out`` (``.xml``), meshes in ``OUT_assets/``.
 
     The scene is the one :class:`~coopmanip.sim.engines.MujocoEngine` steps, plus its
     visual shapes; keyframe ``"initial"`` holds the scenario's initial state in MuJoCo's
     layout (:func:`~coopmanip.sim.mujoco_scene.set_state`: free joint ``[p_WO; quat
-    w,x,y,z]``, arm angles rad). Everything is written to a hidden staging folder beside
-    ``out``, loaded back with ``mujoco.MjModel.from_xml_path`` and checked, then moved in:
-    a failure leaves nothing. An existing ``out`` or ``OUT_assets/`` is refused unless
-    ``overwrite``.
+    w,x,y,z]``, arm angles rad). The output rules are ``run``'s (:mod:`coopmanip.io.outputs`):
+    ``out`` is claimed and ``OUT_assets/`` staged before any work, an existing one is refused
+    unless ``overwrite``, and then only the files coopmanip wrote there before (its manifest)
+    are replaced: a file of yours in ``OUT_assets/`` is kept. The XML is loaded back with
+    ``mujoco.MjModel.from_xml_path`` and checked before anything is moved in; a failure
+    leaves nothing.
     """
     out = Path(out)
-    if out.suffix.lower() != ".xml":
-        raise BadInput(f"-o {out}: give a file name ending in .xml")
     assets = _assets_dir(out)
-    if not overwrite:
-        for p in (out, assets):
-            if p.exists():
-                raise BadInput(f"-o {out}: {p} already exists; choose another name or pass --overwrite")
-    if not out.parent.is_dir():
-        raise BadInput(f"-o {out}: folder {out.parent} does not exist; create it first")
-    setup = build_run(scn, text)
-    scene = scene_of(setup, visual=True)
-    spec = scene.spec
-    assert spec is not None
-    data = scene.create_data()
-    set_state(scene, data, setup.q0, setup.v0)
-    spec.add_key(name=KEYFRAME, time=0.0, qpos=data.qpos.copy(), qvel=data.qvel.copy())
-
-    staging = out.parent / f".{out.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
-        (staging / assets.name).mkdir(parents=True)
-        meshes = list(spec.meshes)
-        for mesh in meshes:
-            fname = f"{mesh.name.replace('/', '_')}.stl"
-            V = np.asarray(mesh.uservert, dtype=float).reshape(-1, 3)
-            F = np.asarray(mesh.userface, dtype=np.int64).reshape(-1, 3)
-            write_stl(staging / assets.name / fname, V, F)
-            mesh.file = fname
-            mesh.uservert = np.zeros(0)
-            mesh.userface = np.zeros(0, dtype=np.int32)
-        # meshdir is relative to the XML's folder, so the pair moves together.
-        spec.meshdir = assets.name
-        spec.modelfiledir = str(staging)
-        spec.compile()
-        with _full_xml_precision():
-            xml = spec.to_xml()
-        (staging / out.name).write_text(xml)
-        model = mujoco.MjModel.from_xml_path(str(staging / out.name))
-        if (model.nq, model.nv, model.nbody) != (scene.model.nq, scene.model.nv, scene.model.nbody):
-            raise RuntimeError("export_mjcf: the written XML does not load back as the same model")
-        if overwrite and assets.exists():
-            shutil.rmtree(assets)
-        os.replace(staging / assets.name, assets)
-        with atomic_write(out) as tmp:
-            shutil.copyfile(staging / out.name, tmp)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    log.info("export-mjcf: %s (%d meshes in %s)", out, len(meshes), assets)
-    return MjcfExport(out, assets, len(meshes), model.nq, model.nv, model.nbody, model.ngeom)
+    with claim_file(out, overwrite=overwrite, suffixes=(".xml",)) as xml:
+        staging = prepare_output(assets, overwrite=overwrite, option=f"-o {out}: its mesh folder")
+        work = xml.parent / f".{xml.name}.partial-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            setup = build_run(scn, text)
+            scene = scene_of(setup, visual=True)
+            spec = scene.spec
+            assert spec is not None
+            data = scene.create_data()
+            set_state(scene, data, setup.q0, setup.v0)
+            spec.add_key(name=KEYFRAME, time=0.0, qpos=data.qpos.copy(), qvel=data.qvel.copy())
+            model = _write_scene(spec, scene, work, xml.name, assets.name)
+            for f in (work / assets.name).iterdir():
+                os.replace(f, staging.path / f.name)
+            with atomic_write(xml) as tmp:
+                os.replace(work / xml.name, tmp)
+                commit_output(staging)  # the meshes first: the XML that names them is renamed last
+        except BaseException:
+            discard_output(staging)
+            raise
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+    n = len(list(spec.meshes))
+    log.info("export-mjcf: %s (%d meshes in %s)", out, n, assets)
+    return MjcfExport(out, assets, n, model.nq, model.nv, model.nbody, model.ngeom)
 
 
 def load_results(path: str | os.PathLike) -> SimulationResult:
@@ -192,29 +219,25 @@ def animate_result(
     path and the number of frames written (a held stop included).
 
     The scene is rebuilt from the scenario text stored in the file (the same
-    arms, grasps and object as the run), whatever engine ran it.
+    arms, grasps and object as the run), whatever engine ran it. ``out`` is claimed first
+    (:func:`~coopmanip.io.outputs.claim_file`: a folder, a missing or unwritable folder, an
+    existing file without ``overwrite`` are refused before anything is rendered).
     """
-    from ..viz.animate import AnimationError, frame_times, render_frames, write_animation
+    from ..viz.animate import frame_times, render_frames, write_animation
 
-    out = Path(out)
-    suffix = out.suffix.lower()
-    if suffix not in (".mp4", ".gif"):
-        raise AnimationError(f"-o {out}: give a file name ending in .mp4 or .gif")
-    if out.exists() and not overwrite:
-        raise BadInput(f"-o {out}: the file already exists; choose another name or pass --overwrite")
-    if not out.parent.is_dir():
-        raise BadInput(f"-o {out}: folder {out.parent} does not exist; create it first")
-    opts.validate(suffix)
-    res = load_results(results)
-    if not res.scenario:
-        raise BadInput(f"{results}: the file holds no scenario text; run the scenario again with coopmanip run")
-    scn = parse_scenario(res.scenario, f"{results} (scenario)")
-    setup = build_run(scn, res.scenario)
-    if len(res.agents) != setup.plant.n_agents:
-        raise BadInput(f"{results}: {len(res.agents)} agents logged but the scenario has {setup.plant.n_agents}")
-    # Rendering needs the geometry only: joint friction MuJoCo cannot model (Coulomb, stick-slip)
-    # is dropped here instead of refusing the result (the logged states are the run's own).
-    plant = dataclasses.replace(setup.plant, coulomb=np.zeros_like(setup.plant.coulomb), static_friction=None)
-    scene = mujoco_engine_scene(plant, setup.config, visual=True)
-    log.info("animate: %d frames of %s", len(frame_times(res, opts)), results)
-    return write_animation(render_frames(scene, setup.plant, res, opts, progress), out, opts.fps)
+    with claim_file(out, overwrite=overwrite, suffixes=(".mp4", ".gif")) as path:
+        opts.validate(path.suffix.lower())
+        res = load_results(results)
+        if not res.scenario:
+            raise BadInput(f"{results}: the file holds no scenario text; run the scenario again with coopmanip run")
+        scn = parse_scenario(res.scenario, f"{results} (scenario)")
+        setup = build_run(scn, res.scenario)
+        if len(res.agents) != setup.plant.n_agents:
+            raise BadInput(f"{results}: {len(res.agents)} agents logged but the scenario has {setup.plant.n_agents}")
+        # Rendering needs the geometry only: joint friction MuJoCo cannot model (Coulomb, stick-slip)
+        # is dropped here instead of refusing the result (the logged states are the run's own).
+        plant = dataclasses.replace(setup.plant, coulomb=np.zeros_like(setup.plant.coulomb), static_friction=None)
+        scene = mujoco_engine_scene(plant, setup.config, visual=True)
+        log.info("animate: %d frames of %s", len(frame_times(res, opts)), results)
+        _, n = write_animation(render_frames(scene, setup.plant, res, opts, progress), path, opts.fps)
+    return Path(out), n

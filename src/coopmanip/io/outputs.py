@@ -23,6 +23,18 @@ A new folder is moved in with one ``rename``; into an existing folder each
 file is renamed into place (each file atomic; the manifest is written before
 and after, so an interrupted commit never makes a written file look like a
 user's).
+
+A single output file (``animate -o run.gif``, ``export-mjcf -o scene.xml``, ``tune --out
+tuned.toml``) is claimed with :func:`claim_file`: the same lock, the same refusals (a folder
+in its place, a missing or unwritable folder, an existing file without ``overwrite``), all
+before any work, then written with :func:`atomic_write`.
+
+Names that go into file names (a scenario's ``name``, a mesh's) pass :func:`safe_name`, and
+:func:`inside` refuses a path that would leave its folder. Output locks are never inherited:
+their descriptors are closed in every forked child (``os.register_at_fork``), so a worker
+process cannot keep a folder locked after its parent died, and a lock whose recorded owner is
+dead is stale (taken over, with a warning). :func:`environment_fault` turns the operating
+system's refusals (a full disk, a read-only folder, ...) into one line naming the path.
 """
 
 from __future__ import annotations
@@ -47,6 +59,11 @@ __all__ = [
     "BusyOutput",
     "MANIFEST",
     "Staging",
+    "safe_name",
+    "inside",
+    "claim_file",
+    "environment_fault",
+    "ENVIRONMENT_ERRNOS",
     "atomic_write",
     "prepare_output",
     "commit_output",
@@ -67,6 +84,74 @@ class BadInput(InputError):
 
 class BusyOutput(BadInput):
     """Another coopmanip process holds the output folder's lock."""
+
+
+#: The most UTF-8 bytes of a name put into a file name by :func:`safe_name`: a scenario's name
+#: then leaves room for a figure's suffix (``_internal_wrench.png``) in the 255 bytes of a file
+#: name; a whole file name's stem may have up to 200 (``max_bytes``).
+NAME_BYTES = 64
+_UNSAFE = re.compile(r"[^\w.+-]")
+
+
+def safe_name(name: str, fallback: str = "run", max_bytes: int = NAME_BYTES) -> str:
+    """``name`` made fit for a file name inside one folder: every character but letters, digits
+    and ``. _ + -`` (path separators, NUL and other control characters, spaces) becomes ``_``,
+    leading dots, dashes and underscores are dropped (no hidden file, no ``..``, no option),
+    at most ``max_bytes`` bytes of UTF-8; ``fallback`` when nothing is left.
+    ``"../../escaped"`` -> ``"escaped"``, ``"/tmp/x"`` -> ``"tmp_x"``."""
+    s = _UNSAFE.sub("_", str(name)).lstrip("._-")
+    s = s.encode("utf-8")[:max_bytes].decode("utf-8", errors="ignore").rstrip(".")
+    return s or fallback
+
+
+def inside(root: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """``path`` (absolute, or relative to ``root``) if it resolves inside the folder ``root``;
+    else ValueError (a programming error: every name was made safe before)."""
+    root_r = Path(os.path.realpath(root))
+    p = Path(os.path.realpath(Path(root) / path))
+    if p != root_r and root_r not in p.parents:
+        raise ValueError(f"{path} would be written outside {root}")
+    return p
+
+
+#: The operating system's refusals that are the environment's doing, not coopmanip's:
+#: errno -> what to do about it (:func:`environment_fault`).
+ENVIRONMENT_ERRNOS = {
+    errno.ENOSPC: "free some space or write elsewhere",
+    errno.EDQUOT: "your disk quota is used up; free some space or write elsewhere",
+    errno.EFBIG: "the file outgrew the size this process may write (ulimit -f); raise it or write less",
+    errno.EROFS: "the filesystem is read-only; choose a folder on a writable one",
+    errno.EACCES: "permission denied; choose a path you can write to (or read, for an input)",
+    errno.EPERM: "operation not permitted; choose another path",
+    errno.EISDIR: "it is a folder; give a file name",
+    errno.ENOTDIR: "a part of the path is a file, not a folder; check the path",
+    errno.ENOENT: "no such file or folder; check the path",
+    errno.ENAMETOOLONG: "the name is too long for the filesystem; choose a shorter one",
+    errno.ELOOP: "too many symbolic links; check the path",
+    errno.EMFILE: "too many open files; raise the limit (ulimit -n)",
+    errno.EIO: "an input/output error of the device; check the disk",
+}
+_ERRNO_IN_TEXT = re.compile(r"errno\s*=?\s*(\d+)", re.IGNORECASE)
+
+
+def environment_fault(e: BaseException) -> str | None:
+    """One line for an :class:`OSError` that is an environment fault (:data:`ENVIRONMENT_ERRNOS`):
+    the path, the cause and what to do; None for anything else (a bug). h5py and pyarrow raise
+    ``OSError`` with the errno only in their text (``errno = 28``): it is read from there."""
+    if not isinstance(e, OSError):
+        return None
+    code = e.errno
+    if code is None:
+        m = _ERRNO_IN_TEXT.search(str(e))
+        code = int(m.group(1)) if m else None
+    if code not in ENVIRONMENT_ERRNOS:
+        return None
+    path = e.filename if e.filename is not None else None
+    if path is None:
+        m = re.search(r"name = '([^']*)'", str(e))
+        path = m.group(1) if m else None
+    where = f"{os.fsdecode(path)}: " if path is not None else ""
+    return f"{where}{os.strerror(code)} ({errno.errorcode.get(code, code)}); {ENVIRONMENT_ERRNOS[code]}"
 
 
 @contextmanager
@@ -155,26 +240,53 @@ def stale_partials(out: str | os.PathLike) -> list[Path]:
 # --- the lock ------------------------------------------------------------------------------
 
 
+#: Descriptors of the output locks this process holds: closed in every forked child.
+_HELD_LOCKS: set[int] = set()
+
+
+def _close_inherited_locks() -> None:
+    """In a forked child: close the copies of the parent's lock descriptors. A ``flock`` lives as
+    long as any descriptor of it: a pool worker that kept one would hold the parent's folder
+    locked after the parent died (SIGKILL). The parent's own lock is not affected."""
+    for fd in list(_HELD_LOCKS):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD_LOCKS.clear()
+
+
+os.register_at_fork(after_in_child=_close_inherited_locks)
+
+
 class _Lock:
     """An exclusive, non-blocking ``flock`` on ``path``; the file holds the owner's PID.
 
     Released (and the file unlinked) by :meth:`release`, or by the kernel when
     the process dies; a leftover file is then merely unlocked. After locking,
     the file is checked to be still the one at ``path`` (another process may
-    have unlinked it between our open and our lock).
+    have unlinked it between our open and our lock). The descriptor is never
+    inherited (``O_CLOEXEC``, and closed in forked children). A lock held although
+    the PID it names is dead (a process that inherited it from a killed command,
+    before it was closed in children) is *stale*: its file is unlinked and a new
+    one locked, so a leftover process cannot block the folder.
     """
 
     def __init__(self, path: Path):
         self.path = path
         self.fd: int | None = None
+        self.took_over: str | None = None  # the dead owner's PID when a stale lock was taken over
 
     def acquire(self, what: str) -> None:
         while True:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as e:
                 owner = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES) and self._stale(fd, owner):
+                    os.close(fd)
+                    continue
                 os.close(fd)
                 if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                     raise BusyOutput(
@@ -192,6 +304,26 @@ class _Lock:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self.fd = fd
+        _HELD_LOCKS.add(fd)
+
+    def _stale(self, fd: int, owner: str) -> bool:
+        """Whether the held lock on ``fd`` is stale (its owner ``owner``, a PID, is dead); then
+        its file is unlinked (if it is still the one at ``path``) for :meth:`acquire` to retry."""
+        if not owner.isdigit() or _pid_alive(int(owner)):
+            return False
+        try:
+            if not os.path.samestat(os.fstat(fd), os.stat(self.path)):
+                return True  # replaced meanwhile: retry with the new file
+            self.path.unlink()
+        except FileNotFoundError:
+            return True
+        log.warning(
+            "%s: the lock of pid %s (no longer running) was still held by a process it left behind; taken over",
+            self.path,
+            owner,
+        )
+        self.took_over = owner
+        return True
 
     def release(self) -> None:
         if self.fd is None:
@@ -200,6 +332,7 @@ class _Lock:
             self.path.unlink()
         except FileNotFoundError:
             pass
+        _HELD_LOCKS.discard(self.fd)
         os.close(self.fd)
         self.fd = None
 
@@ -274,6 +407,42 @@ def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: s
         lock.release()
         raise
     return Staging(out, path, overwrite, lock, stale)
+
+
+@contextmanager
+def claim_file(
+    out: str | os.PathLike, *, overwrite: bool = False, option: str = "-o", suffixes: tuple[str, ...] = ()
+) -> Iterator[Path]:
+    """Hold the single output file ``out`` (its absolute path is yielded) for a command that writes
+    it with :func:`atomic_write` inside the block; everything is checked before the work starts.
+
+    Refused (:class:`BadInput`, naming ``option``): a name not ending in one of ``suffixes`` (when
+    given), a folder at ``out``, a missing folder to put it in, a folder where no file can be
+    created (the lock file is created there first: ``/proc/x.gif`` fails here, not after
+    rendering), an existing file unless ``overwrite``; :class:`BusyOutput` while another command
+    holds it (``.NAME.lock`` beside it).
+    """
+    shown = Path(out)
+    out = _abs(out)
+    what = f"{option} {shown}"
+    if out.is_dir():
+        raise BadInput(f"{what}: is a folder; give a file name, e.g. {shown / ('out' + (suffixes or ('',))[0])}")
+    if suffixes and out.suffix.lower() not in suffixes:
+        raise BadInput(f"{what}: give a file name ending in {' or '.join(suffixes)}")
+    if not out.parent.is_dir():
+        raise BadInput(f"{what}: folder {out.parent} does not exist; create it first")
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        raise BadInput(f"{what}: the file already exists; choose another name or pass --overwrite")
+    lock = _Lock(out.parent / f".{out.name}.lock")
+    try:
+        lock.acquire(what)
+    except OSError as e:
+        why = f"cannot create files in {out.parent} ({e.strerror})"
+        raise BadInput(f"{what}: {why}; choose a writable folder") from None
+    try:
+        yield out
+    finally:
+        lock.release()
 
 
 def _files(root: Path) -> list[str]:

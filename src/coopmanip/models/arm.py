@@ -39,6 +39,9 @@ __all__ = [
     "task_dynamics",
     "task_regressor",
     "inverse_kinematics",
+    "CLOSURE_TOLERANCE",
+    "OffTaskError",
+    "off_task_error",
     "manipulability",
     "jacobian_condition",
     "nullspace_projector",
@@ -361,6 +364,53 @@ def _pose_error_W(X_WE: pin.SE3, X_target: pin.SE3) -> np.ndarray:
     ep = X_target.translation - X_WE.translation
     er = pin.log3(X_target.rotation @ X_WE.rotation.T)
     return np.concatenate((ep, er))
+
+
+#: A grasp whose end-effector pose the arm misses by more than this (m or rad) in the coordinates
+#: its task does not control cannot be closed: the plant's weld would start open by as much
+#: (the Pinocchio plant's default drift tolerance, :data:`~coopmanip.sim.config.DRIFT_TOLERANCE`).
+CLOSURE_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class OffTaskError:
+    """How far the end effector at ``q`` is from a target pose in the coordinates its task
+    space does not control (a planar arm's y, roll and yaw; nothing for a spatial arm):
+    ``position`` (m) and ``angle`` (rad), world axes, and ``worst``, the name of the largest
+    component (``"y"``, ``"roll"``, ...; ``""`` when there is none)."""
+
+    position: float
+    angle: float
+    worst: str = ""
+
+    @property
+    def closes(self) -> bool:
+        """Whether the grasp closes to within :data:`CLOSURE_TOLERANCE`."""
+        return self.position <= CLOSURE_TOLERANCE and self.angle <= CLOSURE_TOLERANCE
+
+    def describe(self) -> str:
+        """``"0.3 m in y"``-style text of the miss (for messages)."""
+        if self.worst in ("x", "y", "z"):
+            return f"{self.position:.3g} m off in {self.worst}"
+        return f"{self.angle:.3g} rad off in {self.worst}" if self.worst else "closed"
+
+
+def off_task_error(arm: ArmModel, data: ArmData, q: np.ndarray, X_target: pin.SE3) -> OffTaskError:
+    """The end effector's miss of ``X_target`` at ``q`` outside the arm's task coordinates.
+
+    :func:`inverse_kinematics` matches the task coordinates only, so a planar arm "reaches"
+    a grasp 0.3 m out of its plane; the rigid grasp then cannot close. World axes, like the
+    task coordinates themselves (``TaskSpace``): ``[p_target - p; log3(R_target R^T)]``.
+    """
+    e = _pose_error_W(ee_placement(arm, data, q), X_target)
+    free = np.ones(6, dtype=bool)
+    free[list(arm.task.rows)] = False
+    e = np.where(free, e, 0.0)
+    if not np.any(free):
+        return OffTaskError(0.0, 0.0)
+    k = int(np.argmax(np.abs(e)))  # (m against rad: the largest miss names the message)
+    names = ("x", "y", "z", "roll", "pitch", "yaw")
+    return OffTaskError(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])), names[k] if e[k] != 0 else "")
 
 
 def inverse_kinematics(

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from .arm import ArmData, ArmModel, IKResult, inverse_kinematics, task_jacobian
+from .arm import CLOSURE_TOLERANCE, ArmData, ArmModel, IKResult, inverse_kinematics, off_task_error, task_jacobian
 from .grasp import Grasp, grasp_jacobian
 
 __all__ = ["ChainInfeasibleError", "ChainState", "solve_chain_state"]
@@ -41,7 +41,10 @@ def solve_chain_state(
 
     ``v_O`` is the object twist ``[pdot_O; omega_O]`` (world, 6-vector; zero by
     default). For a redundant arm the minimum-norm joint velocity is used.
-    Raises :class:`ChainInfeasibleError` naming the agent that cannot reach.
+    Raises :class:`ChainInfeasibleError` naming the agent that cannot reach, or whose grasp
+    misses in the coordinates its task does not control (a planar arm's grasp out of its
+    plane: :func:`~coopmanip.models.arm.off_task_error`), by more than
+    :data:`~coopmanip.models.arm.CLOSURE_TOLERANCE`.
     """
     v_O = np.zeros(6) if v_O is None else np.asarray(v_O, dtype=float)
     q0 = [None] * len(arms) if q0 is None else list(q0)
@@ -53,6 +56,14 @@ def solve_chain_state(
             raise ChainInfeasibleError(
                 f"agent {i} ({arm.name}): cannot reach its grasp at the object pose "
                 f"({res.message}); move its base closer or change the grasp"
+            )
+        miss = off_task_error(arm, data, res.q, target)
+        if not miss.closes:
+            raise ChainInfeasibleError(
+                f"agent {i} ({arm.name}): its grasp cannot be closed at the object pose: the end effector is "
+                f"{miss.describe()}, outside the {arm.task.name} coordinates the arm moves in (more than "
+                f"{CLOSURE_TOLERANCE:g} m or rad); put the grasp and the object in the arm's plane of motion "
+                "(arms[].grasp, trajectory, initial) or use a spatial arm"
             )
         J = task_jacobian(arm, data, res.q)
         p_EO_W = X_WO.rotation @ grasp.p_EO_O

@@ -35,10 +35,57 @@ __all__ = [
     "object_gravity",
     "object_regressor",
     "GRAVITY_W",
+    "MASS_RANGE",
+    "SIZE_RANGE",
+    "MIN_INERTIA",
+    "MAX_COM_OFFSET",
+    "mass_problem",
+    "size_problem",
 ]
 
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
 GRAVITY_W.setflags(write=False)  # a shared default argument: read-only
+
+
+#: Object masses (kg) a run accepts. Below 0.1 g the object's inertia sits at the closed chain's
+#: round-off beside the arms' links (a 1e-8 kg box diverges at its first step); above 100 t it is
+#: no payload of any arm coopmanip models (a typo's extra zeros).
+MASS_RANGE = (1e-4, 1e5)
+#: Box edge lengths (m): from 1 mm (a smaller grasped body is a point for these arms) to 10 m.
+SIZE_RANGE = (1e-3, 10.0)
+#: The smallest principal moment of inertia (kg m^2) accepted: a 0.1 g, 1 mm cube has 1.7e-11;
+#: below, the chain's mass matrix loses the object's rotation to round-off.
+MIN_INERTIA = 1e-12
+#: The centre of mass lies at most this far (m) from the object frame.
+MAX_COM_OFFSET = 10.0
+
+
+def mass_problem(mass: float) -> str | None:
+    """Why ``mass`` (kg) is not an object's mass (:data:`MASS_RANGE`), or None."""
+    lo, hi = MASS_RANGE
+    if not (np.isfinite(mass) and mass > 0):
+        return f"must be a positive number of kg, not {mass!r}"
+    if mass < lo:
+        return (
+            f"{mass:g} kg is below {lo:g} kg: so light an object's inertia is lost to the closed chain's "
+            "round-off beside the arms' links (the run diverges); give at least 0.1 g"
+        )
+    if mass > hi:
+        return f"{mass:g} kg is above {hi:g} kg (100 t), no payload of any arm coopmanip models; check the units"
+    return None
+
+
+def size_problem(size) -> str | None:
+    """Why ``size`` (three edge lengths, m) is not a box's (:data:`SIZE_RANGE`), or None."""
+    lo, hi = SIZE_RANGE
+    if len(size) != 3 or not all(np.isfinite(s) and s > 0 for s in size):
+        return f"must be three positive lengths in m, not {tuple(size)!r}"
+    if not all(lo <= s <= hi for s in size):
+        return (
+            f"edge lengths {tuple(float(s) for s in size)} m: each must be within [{lo:g}, {hi:g}] m "
+            "(a smaller body is a point for these arms, a larger one no object they carry; check the units)"
+        )
+    return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,15 +107,26 @@ class RigidObject:
         I = np.asarray(self.inertia, dtype=float)
         object.__setattr__(self, "inertia", I)
         object.__setattr__(self, "com", np.asarray(self.com, dtype=float))
-        if not (np.isfinite(self.mass) and self.mass > 0):
-            raise InputError(f"object mass must be a positive number of kg, got {self.mass!r}")
+        why = mass_problem(self.mass)
+        if why is not None:
+            raise InputError(f"{self.name} mass: {why}")
         if I.shape != (3, 3) or not np.all(np.isfinite(I)) or not np.allclose(I, I.T, atol=1e-12):
-            raise InputError("object inertia must be a finite symmetric 3x3 matrix in kg m^2")
+            raise InputError(f"{self.name} inertia must be a finite symmetric 3x3 matrix in kg m^2")
         ev = np.linalg.eigvalsh(I)
         if ev[0] <= 0 or ev[2] > ev[0] + ev[1] + 1e-12 * max(ev[2], 1.0):
             raise InputError(
-                f"object inertia eigenvalues {ev} are not a physical rigid body's "
-                "(need positive values obeying the triangle inequality)"
+                f"{self.name} inertia: principal moments {np.array2string(ev, precision=4)} kg m^2 are not a "
+                "rigid body's (each must be positive and at most the sum of the other two, the triangle "
+                "inequality every mass distribution obeys)"
+            )
+        if ev[0] < MIN_INERTIA:
+            raise InputError(
+                f"{self.name} inertia: the smallest principal moment {ev[0]:.3g} kg m^2 is below {MIN_INERTIA:g}: "
+                "the chain's mass matrix would lose the object's rotation to round-off; check the units"
+            )
+        if not (np.all(np.isfinite(self.com)) and np.linalg.norm(self.com) <= MAX_COM_OFFSET):
+            raise InputError(
+                f"{self.name} com: the centre of mass must lie within {MAX_COM_OFFSET:g} m of the object frame"
             )
 
     def spatial_inertia(self) -> pin.Inertia:
@@ -87,9 +145,10 @@ class RigidObject:
 
 def box(size: tuple[float, float, float], mass: float, name: str = "box") -> RigidObject:
     """Homogeneous cuboid of edge lengths ``size`` (m, along O's x, y, z) and ``mass`` (kg)."""
+    why = size_problem(size)
+    if why is not None:
+        raise InputError(f"{name} size: {why}")
     a, b, c = (float(s) for s in size)
-    if min(a, b, c) <= 0:
-        raise InputError(f"box size must be three positive lengths in m, got {size!r}")
     I = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
     return RigidObject(float(mass), I, np.zeros(3), name, (a, b, c))
 

@@ -21,6 +21,8 @@ __all__ = [
     "CONTROL_MODELS",
     "INTEGRATORS",
     "DRIFT_TOLERANCE",
+    "DT_RANGE",
+    "MAX_DURATION",
 ]
 
 #: Physics engines a run can use (``SimulationConfig.backend``); see :mod:`coopmanip.sim.engines`.
@@ -33,6 +35,12 @@ IMPLEMENTATIONS = ("python", "compiled")
 #: 2 s of the sampled built-ins (2.4e-5 m in paper-exp-ppc's funnel exit), so its default is
 #: 1e-4: a normal MuJoCo run reports no drift, a weld torn open does.
 DRIFT_TOLERANCE = {"pinocchio": 1e-6, "mujoco": 1e-4}
+#: Integration steps (s) a run accepts: below 1 us a step is beyond any control loop coopmanip
+#: models (the paper's fastest is 40 kHz) and the run's step count outgrows the step cap
+#: (:data:`~coopmanip.sim.budget.MAX_STEPS`); above 0.1 s RK4 misses the arms' dynamics.
+DT_RANGE = (1e-6, 0.1)
+#: The longest simulated duration (s) a run accepts: one day (the paper's runs are 10 to 70 s).
+MAX_DURATION = 86400.0
 #: How the controllers run (``SimulationConfig.control``): ``"sampled"``, zero-order hold at
 #: ``control_rate``, as a digital controller; ``"continuous"``, evaluated inside the
 #: integrator at every stage, as the paper's MATLAB simulation (:mod:`coopmanip.sim.continuous`).
@@ -126,10 +134,17 @@ class SimulationConfig:
     atol: float = 1e-8
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise InputError("duration must be a positive number of seconds")
-        if not (np.isfinite(self.dt) and 0 < self.dt <= 0.1):
-            raise InputError("dt must be in (0, 0.1] s")
+        if not (np.isfinite(self.duration) and 0 < self.duration <= MAX_DURATION):
+            raise InputError(
+                f"duration {self.duration:g} s: give a positive number of seconds, at most {MAX_DURATION:g} "
+                "(one day of simulated time; the paper's runs last 10 to 70 s)"
+            )
+        lo, hi = DT_RANGE
+        if not (np.isfinite(self.dt) and lo <= self.dt <= hi):
+            raise InputError(
+                f"dt {self.dt:g} s: must be within [{lo:g}, {hi:g}] s (a step below 1 us is faster than any "
+                "control loop modelled here and makes billions of steps; above 0.1 s RK4 misses the arms' dynamics)"
+            )
         if self.scheme not in SCHEMES:
             raise InputError(f"scheme must be one of {', '.join(SCHEMES)}")
         if self.backend not in BACKENDS:
@@ -209,12 +224,32 @@ class SimulationConfig:
             )
         return n
 
+    def logged_rows(self) -> int:
+        """How many of the ``n_steps`` steps are recorded (:meth:`logged`), counted without a loop:
+        every ``log_every``-th step, and every step before ``log_dense_until``."""
+        n, e = self.n_steps, self.log_every
+        sparse = -(-n // e)  # k = 0, e, 2e, ... < n
+        if self.log_dense_until <= 0:
+            return sparse
+        # steps k < n with k dt < log_dense_until: k < K, the first k with k dt >= log_dense_until
+        K = min(n, max(0, int(np.ceil(self.log_dense_until / self.dt - 1e-9))))
+        while K > 0 and not (K - 1) * self.dt < self.log_dense_until:
+            K -= 1
+        while K < n and K * self.dt < self.log_dense_until:
+            K += 1
+        return K + sparse - (-(-K // e))  # dense ones, plus the sparse ones from K on
+
     def logged(self, k: int) -> bool:
         """Whether step ``k`` is recorded."""
         return k % self.log_every == 0 or k * self.dt < self.log_dense_until
 
     def validate(self, plant: PlantModel) -> None:
-        """The checks that need the plant (agent counts, the engine's model limits)."""
+        """The checks that need the plant (agent counts, the engine's model limits), and the run's
+        step and memory budget (:func:`~coopmanip.sim.budget.check_budget`), before anything is
+        allocated."""
+        from .budget import check_budget
+
+        check_budget(self, plant)
         if self.torque_limits is not None and len(self.torque_limits) != plant.n_agents:
             raise InputError("torque_limits: one array per agent")
         for f in self.failures:

@@ -97,7 +97,7 @@ class Recorder:
         self.plant, self.data, self.trajectory = plant, data, trajectory
         self.offsets = [g.p_EO_O for g in plant.grasps]
         self.distribution = distribution or LoadDistribution.create([1.0] * N, [1.0] * N, self.offsets, "moore_penrose")
-        T = sum(1 for k in range(config.n_steps) if config.logged(k))
+        T = config.logged_rows()
         self.T, self.n = T, 0
         self.time = np.zeros(T)
         self.p, self.quat, self.twist = np.zeros((T, 3)), np.zeros((T, 4)), np.zeros((T, 6))

@@ -26,7 +26,7 @@ from .agents import AgentBank, RunStop, make_forcing
 from .config import SimulationConfig
 from .disturbances import Disturbance
 from .engines import make_engine
-from .events import EventLog
+from .events import EventLog, qualify
 from .plant import PlantModel
 from .recorder import Recorder
 
@@ -61,20 +61,43 @@ def simulate(
     A :class:`KeyboardInterrupt` (Ctrl-C; the CLI turns SIGTERM into one)
     during the loop ends it: the result holds the steps logged so far, with
     ``status = "interrupted"``.
+
+    Whatever ran it, the result is held against the physics
+    (:func:`~coopmanip.sim.events.qualify`): a constraint residual above
+    ``drift_tolerance`` or an internal wrench beyond what the arms can exert is an
+    event, and such a run ends ``"unphysical"``, not ``"completed"``.
     """
     config.validate(plant)
     if config.implementation == "compiled":
         from .compiled import simulate_compiled
 
-        return simulate_compiled(
+        res = simulate_compiled(
             plant, controllers, q0, v0, config, disturbances, trajectory, distribution, scenario, progress
         )
-    if config.control == "continuous":
+    elif config.control == "continuous":
         from .continuous import simulate_continuous
 
-        return simulate_continuous(
+        res = simulate_continuous(
             plant, controllers, q0, v0, config, disturbances, trajectory, distribution, scenario, progress
         )
+    else:
+        res = _sampled(plant, controllers, q0, v0, config, disturbances, trajectory, distribution, scenario, progress)
+    return qualify(res, plant, config)
+
+
+def _sampled(
+    plant: PlantModel,
+    controllers: Sequence[AgentController | Callable],
+    q0: np.ndarray,
+    v0: np.ndarray,
+    config: SimulationConfig,
+    disturbances: Sequence[Disturbance],
+    trajectory: Trajectory | None,
+    distribution: LoadDistribution | None,
+    scenario: str,
+    progress: Callable[[float], None] | None,
+) -> SimulationResult:
+    """The Python reference of the sampled-data loop (:func:`simulate`'s arguments)."""
     bank = AgentBank(plant, controllers, config)
     data = plant.create_data(config.solver())
     engine = make_engine(plant, data, config)

@@ -24,13 +24,14 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import offset_copy
 
 from ..io.results import Event
+from ..sim.events import CONTINUING
 
 __all__: list[str] = []
 
 TIME_LABEL = "time t [s]"
 _MARKED = "_coopmanip_events_marked"
 _MAX_LABELS = 6  # per axes; further events get a line only
-_NOT_STOPS = ("agent_failure", "constraint_drift")
+_NOT_STOPS = CONTINUING
 _STYLE = {
     "stop": {"color": "tab:red", "ls": "-", "lw": 1.1},
     "failure": {"color": "tab:orange", "ls": "--", "lw": 1.1},

@@ -30,7 +30,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..io.outputs import atomic_write
+from ..io.outputs import atomic_write, inside, safe_name
 from ..io.results import SimulationResult
 
 __all__ = ["save_figures"]
@@ -233,15 +233,17 @@ def save_figures(
     """Write each figure as ``<outdir>/<prefix>_<name>.<fmt>`` (atomically); return the paths.
 
     The figure families write through this function, looked up as
-    ``style.save_figures`` at call time (one place to intercept all writing).
+    ``style.save_figures`` at call time (one place to intercept all writing). The file
+    names pass :func:`~coopmanip.io.outputs.safe_name` (a scenario named ``../../x`` writes
+    ``x_pose.png`` in ``outdir``, never outside it).
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     out: list[Path] = []
     for name, fig in figures.items():
-        stem = f"{prefix}_{name}" if prefix else name
+        stem = safe_name(f"{prefix}_{name}" if prefix else name, "figure", max_bytes=200)
         for k, fmt in enumerate(formats):
-            p = outdir / f"{stem}.{fmt}"
+            p = inside(outdir, f"{stem}.{fmt}")
             _save_figure(fig, p, fmt, dpi)
             log.info("wrote %s", p)
             out.append(p)

@@ -1,0 +1,142 @@
+"""What a run will cost, known before anything is allocated: its steps and the memory of its logs.
+
+:func:`check_budget` refuses (one :class:`~coopmanip.errors.InputError` naming the estimate) a
+run with more than :data:`MAX_STEPS` integration steps, or whose logs would not fit in the
+memory the machine has free now (:func:`available_memory`). It runs in
+:meth:`~coopmanip.sim.config.SimulationConfig.validate`, which ``build_run``, ``check``,
+``simulate`` and the compiled loop's construction all call first: ``duration = 1e9`` or
+``dt = 1e-9`` are refused in a few microseconds instead of allocating for minutes.
+
+The estimate (:func:`run_budget`) counts every logged row (:meth:`SimulationConfig.logged_rows`)
+times the bytes of one row: time, the object's pose, twist and the desired ones, the residual
+and the internal wrench, and per agent its joints, commands, torques, grasp wrench and the
+controller's internals (:data:`INTERNALS_PER_JOINT` per joint plus :data:`INTERNALS_BASE`, an
+upper bound of the built-in laws: the adaptive law on a UR5 logs 107 numbers). The compiled
+loop keeps its logs in C++ and copies them into NumPy, and a stopped run's rows are put in
+time order once more: :data:`PEAK_COPIES` copies at the peak.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import InputError
+
+if TYPE_CHECKING:
+    from .config import SimulationConfig
+    from .plant import PlantModel
+
+__all__ = [
+    "MAX_STEPS",
+    "PEAK_COPIES",
+    "INTERNALS_PER_JOINT",
+    "INTERNALS_BASE",
+    "RunBudget",
+    "available_memory",
+    "run_budget",
+    "check_budget",
+]
+
+#: The most integration steps (or, in continuous time, logging-grid steps) one run may take:
+#: 1e8 steps are about 3 hours of the compiled core on four UR5 (9000 steps/s), 30 hours of the
+#: Python reference; the paper's longest run (40 s at 40 kHz) takes 1.6e6.
+MAX_STEPS = 100_000_000
+#: Copies of the logs alive at the peak (the compiled loop's own, NumPy's, the time ordering's).
+PEAK_COPIES = 3
+#: Controller internals logged per joint of an agent, and per agent (numbers; an upper bound).
+INTERNALS_PER_JOINT = 20
+INTERNALS_BASE = 32
+_F8 = 8  # bytes per float64
+
+
+@dataclass(frozen=True)
+class RunBudget:
+    """A run's cost: ``steps`` (integration or logging-grid steps), ``rows`` logged,
+    ``row_bytes`` per row, ``bytes`` at the peak (``rows * row_bytes * PEAK_COPIES``) and the
+    memory ``available`` now (bytes; None when unknown)."""
+
+    steps: int
+    rows: int
+    row_bytes: int
+    bytes: int
+    available: int | None
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.3g} GiB"
+
+
+def _meminfo_available() -> int | None:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _cgroup_available() -> int | None:
+    """What the process's cgroup (v2) still allows: ``memory.max - memory.current``."""
+    try:
+        rel = Path("/proc/self/cgroup").read_text().strip().split("::", 1)[1]
+        root = Path("/sys/fs/cgroup") / rel.lstrip("/")
+        limit = (root / "memory.max").read_text().strip()
+        if limit == "max":
+            return None
+        return max(0, int(limit) - int((root / "memory.current").read_text().strip()))
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still allocate: the smallest of the kernel's ``MemAvailable``, the
+    cgroup's remaining limit and the address-space limit (``RLIMIT_AS``); None if none is known."""
+    found = [m for m in (_meminfo_available(), _cgroup_available()) if m is not None]
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        found.append(soft)
+    return min(found) if found else None
+
+
+def _row_bytes(plant: PlantModel) -> int:
+    N = plant.n_agents
+    per_row = 1 + 3 + 4 + 6 + 3 + 4 + 6 + 1 + 6 * N  # time, pose, twist, desired, residual, internal wrench
+    for a in plant.arms:
+        per_row += a.nq + 3 * a.nv + 6 + INTERNALS_PER_JOINT * a.nv + INTERNALS_BASE
+    return per_row * _F8
+
+
+def run_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
+    """The cost of running ``config`` on ``plant`` (module docstring); nothing is allocated."""
+    steps = config.n_steps
+    rows = config.logged_rows()
+    rb = _row_bytes(plant)
+    return RunBudget(steps, rows, rb, rows * rb * PEAK_COPIES, available_memory())
+
+
+def check_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
+    """:func:`run_budget`, refused with an :class:`~coopmanip.errors.InputError` naming the
+    estimate when the steps exceed :data:`MAX_STEPS` or the logs the free memory."""
+    b = run_budget(config, plant)
+    what = f"duration {config.duration:g} s at dt = {config.dt:g} s is {b.steps:.3g} steps"
+    if b.steps > MAX_STEPS:
+        raise InputError(
+            f"{what}, more than the {MAX_STEPS:.0e} one run may take (about 3 hours of the compiled "
+            "core on four UR5); shorten the duration or raise dt"
+        )
+    if b.available is not None and b.bytes > b.available:
+        per = f"{100 * b.rows / max(1, b.steps):.3g}"
+        raise InputError(
+            f"{what} with {b.rows:.3g} logged rows of {b.row_bytes} bytes: about {_gib(b.bytes)} at "
+            f"the peak, more than the {_gib(b.available)} of memory free now; log fewer rows (log_every; "
+            f"{per} % of the steps are logged now), shorten the duration or raise dt"
+        )
+    return b
