@@ -310,6 +310,7 @@ def cmd_tune(args) -> int:
     from .app.tune import evidence_dir, settings_for, tune_scenario
 
     scn, text = _load(args.scenario)
+    _cluster_options(args)
     settings = settings_for(
         scn,
         gains=args.gain or (),
@@ -391,6 +392,18 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _cluster_options(args) -> None:
+    """Refuse bad --workers / --scheduler before any work; print the scheduler's security warning."""
+    from .app.cluster import check_scheduler, check_workers, scheduler_warnings
+
+    if args.scheduler is None:
+        check_workers(args.workers)
+        return
+    for w in scheduler_warnings(args.scheduler):  # (a malformed address is refused here)
+        print(f"coopmanip: warning: {w}", file=sys.stderr)
+    check_scheduler(args.scheduler)
+
+
 def _quiet_dask(args) -> None:
     """Without -v: Dask logs every cluster start and stop at INFO, Optuna every study."""
     if not args.verbose:
@@ -403,6 +416,7 @@ def cmd_sweep(args) -> int:
     from .app.sweep import load_sweep, read_runs, sweep
 
     spec, text = load_sweep(args.sweep)
+    _cluster_options(args)
     _quiet_dask(args)
     bar = Progress(spec.name, enabled=not args.verbose)
     try:
@@ -414,6 +428,7 @@ def cmd_sweep(args) -> int:
             scheduler=args.scheduler,
             keep_results=args.keep_results,
             progress=lambda done, total: bar(done / total),
+            overwrite=args.overwrite,
         )
     except KeyboardInterrupt:
         bar.close()
@@ -689,9 +704,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s = verb("sweep", cmd_sweep)
     s.add_argument("sweep", help="a sweep TOML file (docs/sweeps.md)")
-    s.add_argument("--out", required=True, metavar="DIR", help="output folder; a rerun into it resumes")
+    s.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder; a rerun into it keeps the rows whose variant is unchanged and runs the rest",
+    )
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start over in a folder that holds other files (only what coopmanip wrote there is removed)",
+    )
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
-    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, tcp://host:8786 or tls://host:8786 (trusted machines only: docs/sweeps.md)",
+    )
     s.add_argument("--keep-results", action="store_true", help="also keep each run's results.h5 in DIR/results/")
     s.add_argument(
         "--no-summary", action="store_true", help="do not write DIR/summary.html (success rates, distributions)"
@@ -723,7 +752,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--uncertainty", metavar="SWEEP.toml", help="a sweep file whose runs are the uncertainty samples")
     s.add_argument("--no-verify", action="store_true", help="do not re-run the tuned gains over the full duration")
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
-    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, tcp://host:8786 or tls://host:8786 (trusted machines only: docs/sweeps.md)",
+    )
     s = verb("compare", cmd_compare)
     s.add_argument("scenario", help="built-in name or TOML path (sampled control)")
     s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)

@@ -281,7 +281,7 @@ def test_a_real_sweep_summary_in_chromium(tmp_path, capsys, chromium):
     # Every metric column a run writes is one [summary] metrics may name (the list is in sync).
     from coopmanip.app.metrics import SCALAR_METRICS
 
-    assert set(table.columns) - {"run", "status", "error", "param:object.mass"} <= set(SCALAR_METRICS)
+    assert set(table.columns) - {"run", "key", "status", "error", "param:object.mass"} <= set(SCALAR_METRICS)
     page = write_summary(out)
     assert page == out / "summary.html"
     html = page.read_text(encoding="utf-8")

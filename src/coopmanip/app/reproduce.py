@@ -21,6 +21,7 @@ from ..viz import earlier_torque_figure, ppc_figures
 from ..viz.rate_study import rate_study_figure
 from ..viz.report import write_report
 from .claims import SIM_EARLIER, SIM_PPC, evaluate_claims, figure_captions
+from .processes import die_with_parent
 from .rate_study import (
     DEFAULT_RATES,
     RatePrediction,
@@ -126,7 +127,8 @@ def _run_all(
     on_done: Callable[[RunOutcome, float], None] | None,
 ) -> _PoolRuns:
     """The scenarios and the control-rate study's runs in ``jobs`` processes, into ``staging``."""
-    ex = ProcessPoolExecutor(max_workers=jobs)
+    # The workers die with this process (SIGKILL included) and hold none of its locks.
+    ex = ProcessPoolExecutor(max_workers=jobs, initializer=die_with_parent, initargs=(os.getpid(),))
     try:
         return _collect_runs(_submit_runs(ex, staging, names, duration_scale, rates), on_done)
     except BaseException:

@@ -237,7 +237,8 @@ def validation_problems(e: ValidationError) -> list[str]:
         other = [x for x in errs if x not in types]
         # a value error of one union member says more than "not a list" of another
         hint = _hint(other[0]) if other else _type_hint(types)
-        lines.append(f"{loc}: {hint}")
+        # a whole-file rule names its fields itself ("distribution.m_star needs 2 entries")
+        lines.append(hint if loc == "(top level)" and other else f"{loc}: {hint}")
     return lines
 
 

@@ -27,29 +27,44 @@ the parameter values, ``status`` (``completed``, ``stopped``, ``diverged`` or
 of :func:`~coopmanip.app.metrics.compute_metrics`.
 
 Rows are written as they complete, each as its own Parquet file
-``DIR/runs.parquet/run-NNNNN.parquet`` (written to a temporary name, then
+``DIR/runs.parquet/run-NNNNN-KEY.parquet`` (written to a temporary name, then
 renamed: a killed sweep leaves only whole rows). ``DIR/runs.parquet`` is one
-Parquet dataset (``pandas.read_parquet`` reads it whole). Running the same
-sweep into the same folder again skips the runs it holds, so an interrupted
-sweep resumes without redoing or duplicating any. The same file and seed give
-the same table (up to ``wall_s``).
+Parquet dataset (``pandas.read_parquet`` reads it whole). A row is identified by
+its ``key`` (:func:`variant_key`): a hash of the whole variant, i.e. the base
+scenario's text, the values, the duration and coopmanip's version. Running a
+sweep into the same folder again keeps the rows whose key is still planned and
+runs the rest, so an interrupted sweep resumes without redoing or duplicating any,
+and a changed sweep file reruns what changed (the rows of variants no longer
+planned are removed: a row is never shown under values it did not run). The same
+file and seed give the same table (up to ``wall_s``).
 
-Execution: a Dask ``distributed`` local cluster of ``workers`` processes by
-default, or an existing scheduler at ``scheduler`` (``tcp://host:8786``; start
-one with ``dask scheduler`` and workers with ``dask worker tcp://host:8786`` on
-each machine that has coopmanip installed).
+Before anything starts, the sweep file is refused in one line when two parameters
+name the same path or one path lies inside another (``object`` and ``object.mass``),
+when a path does not exist in the scenario (``arms.99.x``, a key the schema does
+not know), or when it plans more than :data:`MAX_RUNS` runs. The folder follows
+``run``'s rules (:func:`~coopmanip.io.outputs.claim_folder`): one writer at a time
+(its lock), a folder holding anything but a sweep's files refused unless
+``overwrite``, which starts over and removes only what coopmanip wrote.
+
+Execution: a Dask ``distributed`` local cluster of ``workers`` processes on
+loopback by default, or an existing scheduler at ``scheduler``
+(``tcp://host:8786``; :mod:`coopmanip.app.cluster`); at most a few runs per worker
+are submitted at a time, so a large sweep holds little memory and an interrupt
+ends it at once.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import logging
+import math
 import os
+import re
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -58,6 +73,8 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from ..errors import InputError
+from ..io.outputs import claim_folder
+from .cluster import dask_client
 from .specs import _Spec
 
 __all__ = [
@@ -72,12 +89,21 @@ __all__ = [
     "load_sweep",
     "read_runs",
     "write_row",
+    "variant_key",
+    "check_paths",
+    "planned_count",
+    "MAX_RUNS",
+    "is_sweep_file",
 ]
 
 log = logging.getLogger(__name__)
 
 #: The folder of row files in a sweep's output folder (a Parquet dataset).
 RUNS = "runs.parquet"
+#: The most runs one sweep may plan: 1e5 runs of a few seconds are days on a few workers.
+MAX_RUNS = 100_000
+#: Runs in flight per worker: enough to keep it busy, few enough to hold little memory.
+IN_FLIGHT = 2
 
 
 class ParameterSpec(_Spec):
@@ -157,12 +183,47 @@ class SweepSpec(_Spec):
     parameters: list[ParameterSpec] = Field(min_length=1)
     summary: SummarySpec = SummarySpec()
 
+    @field_validator("name")
+    @classmethod
+    def _printable(cls, v: str) -> str:
+        from .scenario import printable_name
+
+        return printable_name(v)
+
     @model_validator(mode="after")
     def _grid_values(self):
         if self.mode == "grid":
             bad = [p.path for p in self.parameters if p.values is None]
             if bad:
                 raise ValueError(f'mode = "grid" needs values = [...] for {", ".join(bad)}; or use mode = "random"')
+        return self
+
+    @model_validator(mode="after")
+    def _distinct_paths(self):
+        """No path twice, none inside another: the later value would silently win."""
+        parts = [tuple(p.path.split(".")) for p in self.parameters]
+        for i, pa in enumerate(parts):
+            for pb in parts[i + 1 :]:
+                if pa == pb:
+                    raise ValueError(
+                        f"parameters: {'.'.join(pa)!r} is given twice; give each path once, with all its values"
+                    )
+                short, long = sorted((pa, pb), key=len)
+                if long[: len(short)] == short:
+                    raise ValueError(
+                        f"parameters: {'.'.join(long)!r} lies inside {'.'.join(short)!r}; vary one or the other"
+                    )
+        return self
+
+    @model_validator(mode="after")
+    def _bounded(self):
+        n = planned_count(self)
+        if n > MAX_RUNS:
+            what = " x ".join(str(len(p.values or [])) for p in self.parameters) if self.mode == "grid" else "samples"
+            raise ValueError(
+                f"the sweep plans {n:.3g} runs ({what}), more than the {MAX_RUNS} one sweep may run; "
+                'use fewer values, or mode = "random" with fewer samples'
+            )
         return self
 
 
@@ -172,6 +233,13 @@ class SweepRun:
 
     run: int
     values: dict[str, Any]
+
+
+def planned_count(spec: SweepSpec) -> int:
+    """How many runs ``spec`` plans, counted without planning them (a grid's product of sizes)."""
+    if spec.mode == "grid":
+        return math.prod(len(p.values or []) for p in spec.parameters)
+    return spec.samples
 
 
 def plan_runs(spec: SweepSpec) -> list[SweepRun]:
@@ -227,6 +295,60 @@ def variant_text(base_text: str, values: dict[str, Any], duration: float | None)
     return json.dumps(data)
 
 
+def variant_key(base_text: str, values: dict[str, Any], duration: float | None, margin: bool = False) -> str:
+    """The identity of one run (hex SHA-256): the base scenario's text, the values set (path ->
+    value, as canonical JSON), the duration override, whether the sampled-data margin is asked
+    (``margin``) and coopmanip's version. Two rows with the same key ran the same variant."""
+    from .. import __version__
+
+    data = {
+        "scenario": base_text,
+        "values": sorted((k, json.dumps(v, sort_keys=True, default=str)) for k, v in values.items()),
+        "duration": None if duration is None else float(duration),
+        "margin": bool(margin),
+        "coopmanip": __version__,
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def _loc_path(path: str) -> str:
+    """A dotted parameter path written as :func:`~coopmanip.app.scenario.validation_problems`
+    names fields (``arms.0.x`` -> ``arms[0].x``)."""
+    out = ""
+    for part in path.split("."):
+        out += f"[{part}]" if part.isdigit() else ("." if out else "") + part
+    return out
+
+
+def check_paths(spec: SweepSpec, base_text: str, source: str = "sweep file") -> None:
+    """Refuse (one InputError) a parameter path that does not exist in the base scenario: a list
+    index beyond the list, a table where a value is, or a key the schema does not know (the
+    first value is set alone and the variant validated: a value the schema refuses is a row's
+    error later, an unknown path is the sweep's)."""
+    from pydantic import ValidationError
+
+    from .scenario import Scenario, _loc
+
+    for k, p in enumerate(spec.parameters):
+        value = p.values[0] if p.values else (p.uniform[0] if p.uniform else None)
+        where = f"{source}: parameters[{k}].path {p.path!r}"
+        try:
+            text = variant_text(base_text, {p.path: value}, spec.duration)
+        except InputError as e:
+            raise InputError(f"{where}: {e}; check the path against the scenario (coopmanip show)") from None
+        try:
+            Scenario.model_validate_json(text, strict=True)
+        except ValidationError as e:
+            want = _loc_path(p.path)
+            for err in e.errors():
+                loc = _loc(err["loc"])
+                if err["type"] == "extra_forbidden" and (want == loc or want.startswith((loc + ".", loc + "["))):
+                    raise InputError(
+                        f"{where}: the scenario has no field {loc}; check the path against the scenario "
+                        "(coopmanip show --json lists every field)"
+                    ) from None
+
+
 def run_one(
     base_text: str, run: SweepRun, duration: float | None, keep: str | None = None, margin: bool = False
 ) -> dict:
@@ -243,7 +365,8 @@ def run_one(
     from .metrics import compute_metrics
     from .scenario import Scenario, validation_problems
 
-    row: dict[str, Any] = {"run": run.run, **{f"param:{k}": v for k, v in run.values.items()}}
+    key = variant_key(base_text, run.values, duration, margin)
+    row: dict[str, Any] = {"run": run.run, "key": key, **{f"param:{k}": v for k, v in run.values.items()}}
     t0 = time.perf_counter()
     try:
         scn = Scenario.model_validate_json(variant_text(base_text, run.values, duration), strict=True)
@@ -274,15 +397,68 @@ def run_one(
     return row
 
 
-def write_row(folder: Path, row: dict) -> Path:
-    """``folder/run-NNNNN.parquet``, written to a temporary name and renamed (whole or absent)."""
+#: Row file names: ``run-NNNNN-KEY.parquet`` (KEY: the first 16 hex digits of the row's key).
+_ROW = re.compile(r"^run-(\d+)(?:-([0-9a-f]{16}))?\.parquet$")
+
+
+def row_name(run: int, key: str | None) -> str:
+    return f"run-{int(run):05d}" + (f"-{key[:16]}" if key else "") + ".parquet"
+
+
+def write_row(folder: Path, row: dict, replace_index: bool = True) -> Path:
+    """``folder/run-NNNNN-KEY.parquet``, written to a temporary name and renamed (whole or absent);
+    ``replace_index``: then remove any other row file of the same run index (an older variant's)."""
     import pandas as pd
 
-    path = folder / f"run-{int(row['run']):05d}.parquet"
+    run = int(row["run"])
+    path = folder / row_name(run, row.get("key"))
     tmp = folder / f".{path.name}.{os.getpid()}.tmp"
-    pd.DataFrame([row]).to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    try:
+        pd.DataFrame([row]).to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    if replace_index:
+        for p in folder.glob(f"run-{run:05d}*.parquet"):
+            m = _ROW.match(p.name)
+            if p != path and m and int(m.group(1)) == run:
+                p.unlink(missing_ok=True)
     return path
+
+
+def is_sweep_file(rel: str) -> bool:
+    """Whether a file (path relative to a sweep's folder) is one a sweep writes."""
+    if rel in ("sweep.json", "summary.html"):
+        return True
+    folder, _, name = rel.partition("/")
+    if folder == RUNS and "/" not in name:
+        return _ROW.match(name) is not None or (name.startswith(".run-") and name.endswith(".tmp"))
+    return folder == "results" and re.fullmatch(r"run-\d+\.h5", name) is not None
+
+
+def _kept_rows(folder: Path, runs: Sequence[SweepRun], keys: Sequence[str]) -> tuple[set[int], int]:
+    """Match the row files in ``folder`` to the planned ``runs`` (their ``keys``) by key: a row whose
+    key is planned is kept (renamed to that run's index if the plan moved it), every other row
+    file is removed (another variant's, or written before rows had keys). Returns the indices
+    of the runs kept and how many files were removed."""
+    import pandas as pd
+
+    want = {k[:16]: r for r, k in zip(runs, keys)}
+    kept: set[int] = set()
+    removed = 0
+    for p in sorted(folder.glob("run-*.parquet")):
+        m = _ROW.match(p.name)
+        r = want.get(m.group(2)) if m and m.group(2) else None
+        if r is None or r.run in kept:
+            p.unlink()
+            removed += 1
+            continue
+        if int(m.group(1)) != r.run:  # the same variant at another index of the new plan
+            row = pd.read_parquet(p).iloc[0].to_dict() | {"run": r.run}
+            write_row(folder, row, replace_index=False)  # (names hold the key: no other row is hit)
+            p.unlink()
+        kept.add(r.run)
+    return kept, removed
 
 
 def _alive(pid: int) -> bool:
@@ -307,11 +483,11 @@ def remove_stale_rows(folder: Path) -> list[Path]:
 
 
 def done_runs(out: str | os.PathLike) -> set[int]:
-    """The run indices ``out/runs.parquet`` already holds."""
+    """The run indices ``out/runs.parquet`` holds."""
     folder = Path(out) / RUNS
     if not folder.is_dir():
         return set()
-    return {int(p.stem.split("-")[1]) for p in folder.glob("run-*.parquet")}
+    return {int(m.group(1)) for p in folder.glob("run-*.parquet") if (m := _ROW.match(p.name))}
 
 
 def read_runs(out: str | os.PathLike):
@@ -345,6 +521,7 @@ def load_sweep(path: str | os.PathLike) -> tuple[SweepSpec, str]:
     if base.endswith(".toml") and not Path(base).is_absolute():
         base = str(p.parent / base)
     _, text = load_scenario(base)
+    check_paths(spec, text, f"sweep file {path}")
     return spec, text
 
 
@@ -357,15 +534,42 @@ def sweep(
     scheduler: str | None = None,
     keep_results: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
+    client: Any = None,
 ) -> list[dict]:
-    """Run every planned run not yet in ``out`` on Dask; returns the rows written now.
+    """Run every planned run whose row ``out`` does not hold yet (by key) on Dask; returns the
+    rows written now.
 
-    ``progress(done, total)`` after each row. A run's own failure is its row; an
-    interrupt (Ctrl-C) ends the sweep with every finished row kept.
+    ``out`` is claimed first (:func:`~coopmanip.io.outputs.claim_folder`: its lock for the whole
+    sweep, a folder of other files refused unless ``overwrite``, which starts over), then the
+    cluster is started (bad ``workers`` or ``scheduler``: InputError, nothing written), then
+    the rows it holds are matched to the plan (module docstring). ``progress(done, total)``
+    after each row. A run's own failure is its row; an interrupt (Ctrl-C) ends the sweep with
+    every finished row kept.
     """
+    out = Path(out)
+    check_paths(spec, base_text)
+    runs = plan_runs(spec)
+    claim = claim_folder(out, overwrite=overwrite, ours=is_sweep_file, kind="a sweep's")
+    try:
+        with dask_client(workers, scheduler, client) as c:
+            return _run_sweep(spec, base_text, out, runs, c, keep_results, progress)
+    finally:
+        claim.record()
+        claim.release()
+
+
+def _run_sweep(
+    spec: SweepSpec,
+    base_text: str,
+    out: Path,
+    runs: list[SweepRun],
+    client: Any,
+    keep_results: bool,
+    progress: Callable[[int, int], None] | None,
+) -> list[dict]:
     from distributed import as_completed
 
-    out = Path(out)
     folder = out / RUNS
     folder.mkdir(parents=True, exist_ok=True)
     for p in remove_stale_rows(folder):
@@ -374,64 +578,24 @@ def sweep(
     keep = str(out / "results") if keep_results else None
     if keep is not None:
         Path(keep).mkdir(exist_ok=True)
-    runs = plan_runs(spec)
-    have = done_runs(out)
-    todo: Sequence[SweepRun] = [r for r in runs if r.run not in have]
-    log.info("sweep %s: %d runs, %d done before, %d to run", spec.name, len(runs), len(have), len(todo))
+    keys = [variant_key(base_text, r.values, spec.duration) for r in runs]
+    have, removed = _kept_rows(folder, runs, keys)
+    if removed:
+        log.warning("%s: %d rows of variants no longer planned were removed", folder, removed)
+    todo = iter([r for r in runs if r.run not in have])
+    log.info("sweep %s: %d runs, %d kept, %d to run", spec.name, len(runs), len(have), len(runs) - len(have))
     written: list[dict] = []
-    if not todo:
-        return written
-    with dask_client(workers, scheduler) as client:
-        futures = [client.submit(run_one, base_text, r, spec.duration, keep, pure=False) for r in todo]
-        for fut in as_completed(futures):
-            row = fut.result()
-            write_row(folder, row)
-            written.append(row)
-            if progress is not None:
-                progress(len(have) + len(written), len(runs))
+    window = IN_FLIGHT * max(1, sum(client.nthreads().values()))
+    pending = as_completed()
+    for r in itertools.islice(todo, window):
+        pending.add(client.submit(run_one, base_text, r, spec.duration, keep, pure=False))
+    for fut in pending:
+        row = fut.result()
+        write_row(folder, row)
+        written.append(row)
+        if progress is not None:
+            progress(len(have) + len(written), len(runs))
+        nxt = next(todo, None)
+        if nxt is not None:
+            pending.add(client.submit(run_one, base_text, nxt, spec.duration, keep, pure=False))
     return written
-
-
-def _local_cluster(workers: int):
-    """A LocalCluster of single-threaded worker processes that ignore SIGINT.
-
-    A terminal's Ctrl-C reaches the whole process group: the workers would each print a
-    KeyboardInterrupt traceback while this process ends the sweep and keeps its rows. Their
-    processes inherit an ignored SIGINT (Python installs its handler only over the default
-    one), so SIGINT is ignored while they start (a Ctrl-C in those ~2 s is lost). Any free
-    dashboard port: two sweeps at once must not fight over 8787.
-    """
-    import signal
-    import threading
-
-    from distributed import LocalCluster
-
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
-
-
-@contextmanager
-def dask_client(workers: int = 2, scheduler: str | None = None, client: Any = None) -> Iterator[Any]:
-    """A Dask ``distributed.Client``: ``client`` itself when given (left open), else one on the
-    scheduler at ``scheduler``, or on a local cluster of ``workers`` single-threaded processes
-    (closed on exit)."""
-    from distributed import Client
-
-    if client is not None:
-        yield client
-        return
-
-    cluster = None if scheduler else _local_cluster(workers)
-    client = Client(scheduler or cluster)
-    log.info("Dask dashboard: %s", client.dashboard_link)
-    try:
-        yield client
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()

@@ -51,7 +51,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, write_row
+from ..io.outputs import atomic_write, claim_file, claim_folder
+from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, variant_key, write_row
 from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text
 
 __all__ = [
@@ -67,6 +68,7 @@ __all__ = [
     "tune",
     "tune_scenario",
     "write_evidence",
+    "check_samples",
     "EVIDENCE_FILES",
 ]
 
@@ -112,11 +114,22 @@ class TuneSettings:
             raise InputError(f"--trials {self.trials}: give at least 1 (trial 0 is the scenario's own gains)")
         if not 0 < self.max_torque_ratio:
             raise InputError(f"--max-torque-ratio {self.max_torque_ratio}: give a positive ratio, e.g. 0.9")
-        clash = {t for g in self.gains for t in g.targets} & {p for u in self.uncertainty for p in u}
+        clash = _overlaps({t for g in self.gains for t in g.targets}, {p for u in self.uncertainty for p in u})
         if clash:
             raise InputError(
                 f"--uncertainty varies {', '.join(sorted(clash))}, which is also tuned; tune it or vary it, not both"
             )
+
+
+def _overlaps(a: set[str], b: set[str]) -> set[str]:
+    """The dotted paths of ``a`` that equal, contain or lie inside one of ``b``."""
+    parts = [tuple(q.split(".")) for q in b]
+    out = set()
+    for p in a:
+        pa = tuple(p.split("."))
+        if any(pa[: len(pb)] == pb or pb[: len(pa)] == pa for pb in parts):
+            out.add(p)
+    return out
 
 
 @dataclass(frozen=True)
@@ -282,27 +295,17 @@ def _values(gains: Sequence[Gain], params: dict[str, float]) -> dict[str, Any]:
     return out
 
 
-def _same(row: dict, values: dict[str, Any]) -> bool:
-    """Whether a kept row ran exactly these values (a resumed tuning asks again for the same)."""
-    return all(
-        json.dumps(row.get(f"param:{k}"), default=_plain) == json.dumps(v, default=_plain) for k, v in values.items()
-    )
-
-
-def _plain(v: Any) -> Any:
-    return v.tolist() if hasattr(v, "tolist") else str(v)
-
-
 @dataclass
 class _Runs:
     """Where a tuning's runs go: the Dask ``client``, the row files in ``folder``, the rows an
-    interrupted tuning ``kept`` (run index -> row), and the progress over ``total`` runs."""
+    interrupted tuning ``kept`` (by :func:`~coopmanip.app.sweep.variant_key`: the base text, the
+    values, the duration, the margin flag and the version), and the progress over ``total`` runs."""
 
     client: Any
     base_text: str
     settings: TuneSettings
     folder: Path
-    kept: dict[int, dict]
+    kept: dict[str, dict]
     total: int
     progress: Callable[[int, int], None] | None
     done: int = 0
@@ -329,9 +332,11 @@ class _Runs:
             index = (st.trials if trial < 0 else trial) * U  # run indices: trial-major, verification last
             for u, unc in enumerate(st.uncertainty):
                 run = SweepRun(index + u, {**unc, **values})
-                old = self.kept.get(run.run)
-                if old is not None and _same(old, run.values):
-                    got[b][u] = old
+                old = self.kept.get(variant_key(self.base_text, run.values, duration, st.sampled_margin))
+                if old is not None:  # this very variant ran before: its row, under this run's labels
+                    got[b][u] = old | {"run": run.run, "trial": trial, "sample": u}
+                    if int(old["run"]) != run.run:
+                        write_row(self.folder, got[b][u])
                     self._count(True)
                     continue
                 fut = self.client.submit(run_one, self.base_text, run, duration, None, st.sampled_margin, pure=False)
@@ -420,7 +425,8 @@ def tune(
     folder = Path(evidence) / RUNS
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_rows(folder)
-    kept = {int(r["run"]): _row_dict(r) for _, r in read_runs(evidence).iterrows()} if any(folder.iterdir()) else {}
+    rows = read_runs(evidence) if any(folder.iterdir()) else None
+    kept = {} if rows is None else {r["key"]: _row_dict(r) for _, r in rows.iterrows() if isinstance(r.get("key"), str)}
     if kept:
         log.info("%s: %d runs of an interrupted tuning kept; they are not run again", evidence, len(kept))
     U = len(settings.uncertainty)
@@ -455,7 +461,6 @@ def write_evidence(result: TuneResult, evidence: str | os.PathLike) -> None:
     verification), last: its presence marks a finished tuning."""
     import matplotlib.pyplot as plt
 
-    from ..io.outputs import atomic_write
     from ..viz.tune import tune_figure
 
     ev = Path(evidence)
@@ -601,32 +606,48 @@ def _settings_json(settings: TuneSettings, text: str) -> str:
     return json.dumps(data, indent=2, default=float) + "\n"
 
 
-def _prepare_evidence(ev: Path, out: Path, settings_json: str, overwrite: bool) -> None:
-    """Make ``ev`` ready: new, resumed (an unfinished tuning with the same settings), or cleared
-    (``overwrite``: only :data:`EVIDENCE_FILES` and the tuned copy). InputError otherwise."""
-    import shutil
+def _evidence_rule(out: Path) -> Callable[[str], bool]:
+    """Which files of an evidence folder a tuning writes (:data:`EVIDENCE_FILES`, the tuned copy)."""
+    from .sweep import is_sweep_file
 
-    if ev.exists() and not ev.is_dir():
-        raise InputError(f"--out {out}: its evidence folder {ev} is a file; move it or give another --out")
-    names = {p.name for p in ev.iterdir()} if ev.is_dir() else set()
-    ours = set(EVIDENCE_FILES) | {out.name}
-    if names and overwrite:
-        if names - ours:
-            raise InputError(
-                f"--overwrite: {ev} holds files no tuning wrote ({', '.join(sorted(names - ours))}); move them"
-            )
-        for n in names:
-            shutil.rmtree(ev / n) if (ev / n).is_dir() else (ev / n).unlink()
-    elif "tune.json" in names:
+    names = set(EVIDENCE_FILES) - {RUNS} | {out.name}
+    return lambda rel: rel in names or (rel.startswith(RUNS + "/") and is_sweep_file(rel))
+
+
+def _check_resumable(ev: Path, out: Path, settings_json: str) -> None:
+    """An evidence folder is new, or an unfinished tuning with the same settings; InputError otherwise."""
+    if (ev / "tune.json").exists():
         raise InputError(f"--out {out}: {ev} holds a finished tuning; give another --out or --overwrite")
-    elif names:
-        old = (ev / "settings.json").read_text() if "settings.json" in names else None
-        if old != settings_json:
-            raise InputError(
-                f"--out {out}: {ev} holds an unfinished tuning with other settings or another scenario; "
-                "run it with its own options to resume it, or give --overwrite"
-            )
-    ev.mkdir(parents=True, exist_ok=True)
+    old = (ev / "settings.json").read_text() if (ev / "settings.json").is_file() else None
+    if old is not None and old != settings_json or old is None and (ev / RUNS).is_dir() and any((ev / RUNS).iterdir()):
+        raise InputError(
+            f"--out {out}: {ev} holds an unfinished tuning with other settings or another scenario; "
+            "run it with its own options to resume it, or give --overwrite"
+        )
+
+
+def check_samples(settings: TuneSettings, text: str) -> None:
+    """Refuse, before the first trial, an uncertainty sample the scenario cannot take: every sample
+    (with the scenario's own gains) is validated and built; the first that fails is one InputError
+    naming it and its values (else every trial would run on error rows)."""
+    from pydantic import ValidationError
+
+    from .build import build_run
+    from .scenario import Scenario, validation_problems
+    from .sweep import variant_text
+
+    if settings.uncertainty == ({},):
+        return
+    for k, unc in enumerate(settings.uncertainty):
+        values = ", ".join(f"{p} = {v!r}" for p, v in unc.items())
+        what = f"--uncertainty {settings.uncertainty_source}: sample {k} ({values})"
+        try:
+            scn = Scenario.model_validate_json(variant_text(text, unc, settings.duration), strict=True)
+            build_run(scn, text)
+        except ValidationError as e:
+            raise InputError(f"{what}: {validation_problems(e)[0]}; fix the uncertainty file") from None
+        except InputError as e:
+            raise InputError(f"{what}: {str(e).splitlines()[0]}; fix the uncertainty file") from None
 
 
 def tune_scenario(
@@ -644,26 +665,42 @@ def tune_scenario(
     """Tune into the evidence folder (:func:`evidence_dir`) and, when a candidate was feasible,
     write the tuned scenario ``out`` (atomically; refused if it exists, unless ``overwrite``).
 
-    Each run's row is kept in ``evidence/runs.parquet`` as it completes: an interrupted or
-    killed tuning run again with the same options resumes, reusing every finished run (the
-    seeded sampler asks for the same candidates again), and ends with the same trials as one
-    that was never interrupted. ``tune.json``, written last, marks a finished tuning. Bad input
-    writes nothing.
-    """
-    from ..io.outputs import atomic_write
+    Everything that can be refused is refused before anything is written: ``out`` (claimed:
+    :func:`~coopmanip.io.outputs.claim_file`), the uncertainty samples (:func:`check_samples`),
+    the cluster (``workers``, ``scheduler``: started first), the evidence folder
+    (:func:`~coopmanip.io.outputs.claim_folder`: a folder with other files is refused unless
+    ``overwrite``, which removes only what coopmanip wrote there).
 
+    Each run's row is kept in ``evidence/runs.parquet`` as it completes: an interrupted or
+    killed tuning run again with the same options resumes, reusing every finished run (by its
+    variant's key; the seeded sampler asks for the same candidates again), and ends with the
+    same trials as one that was never interrupted. ``tune.json``, written last, marks a
+    finished tuning.
+    """
     out = Path(out)
-    if out.suffix != ".toml":
-        raise InputError(f"--out {out}: the tuned scenario is a TOML file; give a name ending in .toml")
-    if out.exists() and not overwrite:
-        raise InputError(f"--out {out} exists; give another file or --overwrite")
     ev = evidence_dir(out)
-    settings_json = _settings_json(settings, text)
-    _prepare_evidence(ev, out, settings_json, overwrite)
-    with atomic_write(ev / "settings.json") as tmp:
-        tmp.write_text(settings_json)
-    result = tune(settings, text, ev, workers=workers, scheduler=scheduler, client=client, progress=progress)
-    tuned = None
+    with claim_file(out, overwrite=overwrite, option="--out", suffixes=(".toml",)):
+        check_samples(settings, text)
+        settings_json = _settings_json(settings, text)
+        with dask_client(workers, scheduler, client) as c:
+            claim = claim_folder(ev, overwrite=overwrite, ours=_evidence_rule(out), kind="a tuning's evidence")
+            try:
+                _check_resumable(ev, out, settings_json)
+                ev.mkdir(parents=True, exist_ok=True)
+                with atomic_write(ev / "settings.json") as tmp:
+                    tmp.write_text(settings_json)
+                result = tune(settings, text, ev, client=c, progress=progress)
+                tuned = _write_tuned(scenario, text, out, ev, result)
+            finally:
+                claim.record()
+                claim.release()
+    return TuneOutcome(result, tuned, ev)
+
+
+def _write_tuned(scenario, text: str, out: Path, ev: Path, result: TuneResult) -> Path | None:
+    """The evidence files, and the tuned scenario (``out`` and its copy in ``ev``) when a candidate
+    was feasible; returns ``out`` then, else None."""
+    tuned_toml = None
     if result.best is not None:
         name = scenario.name if scenario.name.endswith("-tuned") else f"{scenario.name}-tuned"
         tuned_toml = (
@@ -674,10 +711,8 @@ def tune_scenario(
         with atomic_write(ev / out.name) as tmp:  # a copy beside the evidence
             tmp.write_text(tuned_toml)
     write_evidence(result, ev)
-    if result.best is not None:
-        if out.exists() and overwrite:
-            out.unlink()
-        with atomic_write(out) as tmp:
-            tmp.write_text(tuned_toml)
-        tuned = out
-    return TuneOutcome(result, tuned, ev)
+    if tuned_toml is None:
+        return None
+    with atomic_write(out) as tmp:
+        tmp.write_text(tuned_toml)
+    return out

@@ -47,7 +47,7 @@ import os
 import re
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +62,8 @@ __all__ = [
     "safe_name",
     "inside",
     "claim_file",
+    "claim_folder",
+    "FolderClaim",
     "environment_fault",
     "ENVIRONMENT_ERRNOS",
     "atomic_write",
@@ -445,6 +447,81 @@ def claim_file(
         lock.release()
 
 
+@dataclass
+class FolderClaim:
+    """A folder a resumable command (``sweep``, ``tune``'s evidence) writes into directly, file by
+    file, under its lock: :meth:`record` writes the manifest (every file of the command's own
+    kind there), :meth:`release` ends the claim."""
+
+    out: Path
+    lock: _Lock
+    ours: Callable[[str], bool]
+
+    def record(self) -> None:
+        """The manifest: the files under ``out`` that are the command's (its ``ours`` rule)."""
+        if self.out.is_dir():
+            _write_manifest(self.out, [f for f in _files(self.out) if self.ours(f)])
+
+    def release(self) -> None:
+        self.lock.release()
+
+
+def claim_folder(
+    out: str | os.PathLike, *, overwrite: bool, ours: Callable[[str], bool], kind: str, option: str = "--out"
+) -> FolderClaim:
+    """Lock the folder ``out`` of a resumable command whose files are those ``ours(relative path)``
+    accepts (``kind`` names them in messages), with ``run``'s rules for everything else.
+
+    Without ``overwrite``, a folder holding only such files is resumed; one holding anything
+    else (your files, or another command's outputs) is refused (:class:`BadInput`). With
+    ``overwrite``, the command's files and every file the manifest lists (coopmanip wrote them)
+    are removed, and your own files are kept. :class:`BusyOutput` while another command holds it.
+    """
+    shown = Path(out)
+    out = _abs(out)
+    what = f"{option} {shown}"
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"{what}: exists and is not a folder; give a folder path")
+    home = _home(out)
+    if not _writable(home):
+        raise BadInput(f"{what}: {home} is not a writable folder; choose a folder you can write to")
+    lock = _Lock(home / f".{out.name}.lock")
+    try:
+        lock.acquire(what)
+    except OSError as e:
+        raise BadInput(f"{what}: cannot create files there ({e.strerror}); choose a writable folder") from None
+    try:
+        content = [f for f in _files(out) if not _own_entry(out.name, f.split("/")[0])] if out.is_dir() else []
+        listed = _read_manifest(out) if out.is_dir() else set()
+        mine = [f for f in content if ours(f)]
+        coopmanip = [f for f in content if f in listed and f not in mine]
+        others = [f for f in content if f not in mine and f not in coopmanip]
+        if overwrite:
+            for rel in mine + coopmanip:
+                _remove_file(out, rel)
+        elif coopmanip or others:
+            shown_files = ", ".join((coopmanip + others)[:3]) + (", ..." if len(coopmanip + others) > 3 else "")
+            raise BadInput(
+                f"{what}: the folder holds files that are not {kind} ({shown_files}); choose another folder, or "
+                "give --overwrite to start over (only what coopmanip wrote there is removed; your files are kept)"
+            )
+    except BaseException:
+        lock.release()
+        raise
+    return FolderClaim(out, lock, ours)
+
+
+def _remove_file(out: Path, rel: str) -> None:
+    """Remove ``out/rel`` and the folders it leaves empty (up to ``out``)."""
+    target = out / rel
+    if target.is_file() or target.is_symlink():
+        target.unlink()
+    parent = target.parent
+    while parent != out and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        parent = parent.parent
+
+
 def _files(root: Path) -> list[str]:
     """Relative POSIX paths of every file (and symlink) under ``root``, the manifest at its top excepted."""
     out = []
@@ -505,13 +582,7 @@ def commit_output(staging: Staging) -> None:
                 raise BadInput(f"--out {out}: {rel} is a folder where coopmanip writes a file; move it away")
             os.replace(src / rel, target)
         for rel in sorted(old - set(new)):
-            target = out / rel
-            if target.is_file() or target.is_symlink():
-                target.unlink()
-            parent = target.parent
-            while parent != out and parent.is_dir() and not any(parent.iterdir()):
-                parent.rmdir()
-                parent = parent.parent
+            _remove_file(out, rel)
         _write_manifest(out, new)
         shutil.rmtree(src, ignore_errors=True)
     finally:

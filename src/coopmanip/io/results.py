@@ -31,6 +31,7 @@ reader never sees a half-written file.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import os
 from dataclasses import dataclass, field
@@ -39,9 +40,35 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
+from .memory import available_memory, gib
 from .outputs import atomic_write
 
-__all__ = ["Event", "AgentRecord", "SimulationResult"]
+__all__ = ["Event", "AgentRecord", "SimulationResult", "ResultsFileError", "MAX_SAMPLES", "check_results_file"]
+
+#: The most samples a results file may declare: no run takes more steps
+#: (:data:`~coopmanip.sim.budget.MAX_STEPS` is this number).
+MAX_SAMPLES = 100_000_000
+#: The 6-vectors and 3-/4-vectors of the layout: dataset -> its second dimension.
+_WIDTHS = {
+    "object/position": 3,
+    "object/quat_wxyz": 4,
+    "object/twist": 6,
+    "desired/position": 3,
+    "desired/quat_wxyz": 4,
+    "desired/twist": 6,
+}
+
+
+class ResultsFileError(InputError):
+    """A file that is not a readable coopmanip results file (foreign, corrupt, forged or too large
+    to read); ``str(e)`` names the path, what is wrong and the fix."""
+
+
+def _bad(path, why: str) -> ResultsFileError:
+    return ResultsFileError(
+        f"{path}: not a readable coopmanip results file: {why}; give a results.h5 written by coopmanip run"
+    )
 
 
 @dataclass(frozen=True)
@@ -150,43 +177,62 @@ class SimulationResult:
 
     @staticmethod
     def load(path: str | os.PathLike) -> SimulationResult:
+        """Read a results file, checked first (:func:`check_results_file`: layout, shapes, declared
+        size against the memory free): a foreign, corrupt or forged file is one
+        :class:`ResultsFileError`, never a huge allocation."""
         import h5py
 
-        with h5py.File(path, "r") as f:
-            n = len(f["agents"]) if "agents" in f else 0
-            agents = []
-            for i in range(n):
-                g = f[f"agents/{i}"]
-                ctrl = {k: g[f"controller/{k}"][()] for k in g["controller"]} if "controller" in g else {}
-                agents.append(
-                    AgentRecord(
-                        g["q"][()],
-                        g["dq"][()],
-                        g["tau_cmd"][()],
-                        g["tau"][()],
-                        g["wrench"][()],
-                        ctrl,
-                        {k: _plain(v) for k, v in g.attrs.items()},
-                    )
+        try:
+            with h5py.File(path, "r") as f:
+                check_results_file(f, path)
+                return SimulationResult._read(f)
+        except ResultsFileError:
+            raise
+        except OSError as e:
+            if e.errno in (errno.ENOENT, errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR):
+                raise  # the environment's (a one-line fault in the CLI)
+            raise _bad(
+                path, f"HDF5 cannot read it ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+            ) from None
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError) as e:
+            raise _bad(path, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'unreadable'}") from None
+
+    @staticmethod
+    def _read(f) -> SimulationResult:
+        n = len(f["agents"]) if "agents" in f else 0
+        agents = []
+        for i in range(n):
+            g = f[f"agents/{i}"]
+            ctrl = {k: g[f"controller/{k}"][()] for k in g["controller"]} if "controller" in g else {}
+            agents.append(
+                AgentRecord(
+                    g["q"][()],
+                    g["dq"][()],
+                    g["tau_cmd"][()],
+                    g["tau"][()],
+                    g["wrench"][()],
+                    ctrl,
+                    {k: _plain(v) for k, v in g.attrs.items()},
                 )
-            reserved = {"scenario", "status", "events"}
-            attrs = {k: _plain(v) for k, v in f.attrs.items() if k not in reserved}
-            return SimulationResult(
-                f["time"][()],
-                f["object/position"][()],
-                f["object/quat_wxyz"][()],
-                f["object/twist"][()],
-                f["desired/position"][()],
-                f["desired/quat_wxyz"][()],
-                f["desired/twist"][()],
-                agents,
-                f["internal_wrench"][()],
-                f["constraint_residual"][()],
-                str(f.attrs["status"]),
-                [Event.from_dict(e) for e in json.loads(f.attrs["events"])],
-                str(f.attrs["scenario"]),
-                attrs,
             )
+        reserved = {"scenario", "status", "events"}
+        attrs = {k: _plain(v) for k, v in f.attrs.items() if k not in reserved}
+        return SimulationResult(
+            f["time"][()],
+            f["object/position"][()],
+            f["object/quat_wxyz"][()],
+            f["object/twist"][()],
+            f["desired/position"][()],
+            f["desired/quat_wxyz"][()],
+            f["desired/twist"][()],
+            agents,
+            f["internal_wrench"][()],
+            f["constraint_residual"][()],
+            str(f.attrs["status"]),
+            [Event.from_dict(e) for e in json.loads(f.attrs["events"])],
+            str(f.attrs["scenario"]),
+            attrs,
+        )
 
     # --- views ---------------------------------------------------------------
 
@@ -196,6 +242,90 @@ class SimulationResult:
 
     def events_of(self, kind: str) -> list[Event]:
         return [e for e in self.events if e.kind == kind]
+
+
+def _shape(f, name: str) -> tuple[int, ...]:
+    import h5py
+
+    obj = f.get(name)
+    if not isinstance(obj, h5py.Dataset):
+        raise KeyError(f"no dataset /{name}")
+    if obj.dtype.kind not in "fiu":
+        raise TypeError(f"/{name} holds {obj.dtype}, not numbers")
+    return tuple(int(n) for n in obj.shape)
+
+
+def _declared_bytes(f) -> tuple[int, list[str]]:
+    """Bytes of every dataset read whole, and the datasets whose stored data is smaller than
+    they declare although they are not compressed (unwritten: a forged or truncated file)."""
+    import h5py
+
+    total, hollow = 0, []
+
+    def visit(name, obj):
+        nonlocal total
+        if isinstance(obj, h5py.Dataset):
+            n = int(np.prod(obj.shape, dtype=np.float64)) * obj.dtype.itemsize
+            total += n
+            if n > 4096 and not obj.compression and obj.id.get_storage_size() < n:
+                hollow.append(f"/{name}")
+
+    f.visititems(visit)
+    return total, hollow
+
+
+def check_results_file(f, path: str | os.PathLike = "") -> None:
+    """Check an open results file (``h5py.File``) before it is read whole: the datasets of the
+    layout (module docstring) with consistent shapes (T samples everywhere, the widths of each
+    vector, ``6 N`` internal wrench columns), at most :data:`MAX_SAMPLES` samples, no dataset
+    declaring more data than it stores (uncompressed), the total within the memory free, and the
+    root attributes ``status`` and ``events`` (JSON). :class:`ResultsFileError` otherwise."""
+    try:
+        for key in ("status", "events", "scenario"):
+            if key not in f.attrs:
+                raise KeyError(f"no root attribute {key!r}")
+        shape = _shape(f, "time")
+        if len(shape) != 1:
+            raise ValueError(f"/time has shape {shape}, not one column")
+        T = shape[0]
+        if T > MAX_SAMPLES:
+            raise ValueError(f"it declares {T:.3g} samples, more than any run logs ({MAX_SAMPLES:.0e})")
+        want = {name: (T, w) for name, w in _WIDTHS.items()} | {"constraint_residual": (T,)}
+        names = sorted(f["agents"]) if "agents" in f else []
+        n = len(names)
+        if sorted(names) != sorted(str(i) for i in range(n)):
+            raise ValueError(f"/agents holds {', '.join(names[:4])}, not the groups 0 .. {n - 1}")
+        want["internal_wrench"] = (T, 6 * n)
+        for i in range(n):
+            nq = _shape(f, f"agents/{i}/q")
+            nv = _shape(f, f"agents/{i}/dq")
+            if len(nq) != 2 or len(nv) != 2:
+                raise ValueError(f"/agents/{i}/q and dq must be (samples, joints)")
+            want |= {f"agents/{i}/q": (T, nq[1])} | {f"agents/{i}/{k}": (T, nv[1]) for k in ("dq", "tau_cmd", "tau")}
+            want[f"agents/{i}/wrench"] = (T, 6)
+            for k in f[f"agents/{i}"].get("controller", {}):
+                got = _shape(f, f"agents/{i}/controller/{k}")
+                if not got or got[0] != T:
+                    raise ValueError(f"/agents/{i}/controller/{k} has shape {got}, not {T} samples")
+        for name, shape in want.items():
+            got = _shape(f, name)
+            if got != shape:
+                raise ValueError(f"/{name} has shape {got}, expected {shape}")
+        total, hollow = _declared_bytes(f)
+        if hollow:
+            raise ValueError(f"{', '.join(hollow[:3])} declare more data than the file stores (forged or truncated)")
+        free = available_memory()
+        if free is not None and total > free // 2:
+            raise ValueError(f"reading it needs {gib(total)}, more than half the {gib(free)} of memory free")
+        events = json.loads(_plain(f.attrs["events"]))
+        if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+            raise ValueError("its events attribute is not a JSON list of events")
+    except ResultsFileError:
+        raise
+    except json.JSONDecodeError as e:
+        raise _bad(path, f"its events attribute is not JSON ({e})") from None
+    except (KeyError, ValueError, TypeError) as e:
+        raise _bad(path, str(e).strip("'\"")) from None
 
 
 def _plain(v):

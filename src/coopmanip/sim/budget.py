@@ -2,7 +2,7 @@
 
 :func:`check_budget` refuses (one :class:`~coopmanip.errors.InputError` naming the estimate) a
 run with more than :data:`MAX_STEPS` integration steps, or whose logs would not fit in the
-memory the machine has free now (:func:`available_memory`). It runs in
+memory the machine has free now (:func:`~coopmanip.io.memory.available_memory`). It runs in
 :meth:`~coopmanip.sim.config.SimulationConfig.validate`, which ``build_run``, ``check``,
 ``simulate`` and the compiled loop's construction all call first: ``duration = 1e9`` or
 ``dt = 1e-9`` are refused in a few microseconds instead of allocating for minutes.
@@ -18,13 +18,12 @@ time order once more: :data:`PEAK_COPIES` copies at the peak.
 
 from __future__ import annotations
 
-import os
-import resource
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
+from ..io.memory import available_memory, gib
+from ..io.results import MAX_SAMPLES
 
 if TYPE_CHECKING:
     from .config import SimulationConfig
@@ -36,7 +35,6 @@ __all__ = [
     "INTERNALS_PER_JOINT",
     "INTERNALS_BASE",
     "RunBudget",
-    "available_memory",
     "run_budget",
     "check_budget",
 ]
@@ -44,7 +42,7 @@ __all__ = [
 #: The most integration steps (or, in continuous time, logging-grid steps) one run may take:
 #: 1e8 steps are about 3 hours of the compiled core on four UR5 (9000 steps/s), 30 hours of the
 #: Python reference; the paper's longest run (40 s at 40 kHz) takes 1.6e6.
-MAX_STEPS = 100_000_000
+MAX_STEPS = MAX_SAMPLES  # (a results file declaring more samples is refused as forged)
 #: Copies of the logs alive at the peak (the compiled loop's own, NumPy's, the time ordering's).
 PEAK_COPIES = 3
 #: Controller internals logged per joint of an agent, and per agent (numbers; an upper bound).
@@ -64,46 +62,6 @@ class RunBudget:
     row_bytes: int
     bytes: int
     available: int | None
-
-
-def _gib(n: float) -> str:
-    return f"{n / 2**30:.3g} GiB"
-
-
-def _meminfo_available() -> int | None:
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def _cgroup_available() -> int | None:
-    """What the process's cgroup (v2) still allows: ``memory.max - memory.current``."""
-    try:
-        rel = Path("/proc/self/cgroup").read_text().strip().split("::", 1)[1]
-        root = Path("/sys/fs/cgroup") / rel.lstrip("/")
-        limit = (root / "memory.max").read_text().strip()
-        if limit == "max":
-            return None
-        return max(0, int(limit) - int((root / "memory.current").read_text().strip()))
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def available_memory() -> int | None:
-    """Bytes this process can still allocate: the smallest of the kernel's ``MemAvailable``, the
-    cgroup's remaining limit and the address-space limit (``RLIMIT_AS``); None if none is known."""
-    found = [m for m in (_meminfo_available(), _cgroup_available()) if m is not None]
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    if soft != resource.RLIM_INFINITY:
-        found.append(soft)
-    return min(found) if found else None
 
 
 def _row_bytes(plant: PlantModel) -> int:
@@ -135,8 +93,8 @@ def check_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
     if b.available is not None and b.bytes > b.available:
         per = f"{100 * b.rows / max(1, b.steps):.3g}"
         raise InputError(
-            f"{what} with {b.rows:.3g} logged rows of {b.row_bytes} bytes: about {_gib(b.bytes)} at "
-            f"the peak, more than the {_gib(b.available)} of memory free now; log fewer rows (log_every; "
+            f"{what} with {b.rows:.3g} logged rows of {b.row_bytes} bytes: about {gib(b.bytes)} at "
+            f"the peak, more than the {gib(b.available)} of memory free now; log fewer rows (log_every; "
             f"{per} % of the steps are logged now), shorten the duration or raise dt"
         )
     return b
