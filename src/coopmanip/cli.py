@@ -1,10 +1,11 @@
 """Command-line interface ``coopmanip``: parses, calls the library, prints. Only this module prints.
 
-Exit status: 0 done; 1 a run that a controller stopped (a funnel left) or
-that diverged (its results are still written, the event is printed); 2 bad
-input (scenario, robot, grasp, funnel, output folder: one line
-``coopmanip: error: ...`` naming the field and the fix, nothing left
-behind); 3 an internal error (a bug: one line without ``-v``, the traceback
+Exit status: 0 done; 1 a run that a controller stopped (a funnel left),
+that diverged or that ended unphysical (its results are still written, the
+event is printed); 2 bad input (scenario, robot, grasp, funnel, output folder:
+one line ``coopmanip: error: ...`` naming the field and the fix, nothing left
+behind), or an environment fault (a full disk, a read-only folder, ...: one
+line naming the path and the cause); 3 an internal error (a bug: one line without ``-v``, the traceback
 with it); 130 interrupted (Ctrl-C or SIGTERM; ``run`` keeps what it
 simulated, status "interrupted"). A closed stdout pipe ends quietly.
 """

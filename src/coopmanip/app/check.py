@@ -38,6 +38,7 @@ from ..control.bounds import DynamicBounds, ppc_bounds
 from ..control.ppc import PPCController
 from ..dynamics.coupled import AgentState, coupled_dynamics
 from ..errors import InputError
+from ..io.memory import gib
 from ..models.arm import (
     ArmData,
     ArmModel,
@@ -53,6 +54,7 @@ from ..models.arm import (
 from ..models.collision import Clearance, arm_geometry, object_body, scene_clearances
 from ..models.grasp import distribution_blocks, grasp_jacobian, grasp_jacobian_dot
 from ..models.object import object_coriolis_matrix, object_gravity, object_mass_matrix
+from ..sim.budget import MAX_STEPS, run_budget
 from .build import RunSetup, build_run
 from .sampled_data import SampledDataEstimate, sampled_data_estimate
 from .scenario import Scenario
@@ -491,6 +493,12 @@ def check_run(rs: RunSetup, n_samples: int = 200) -> CheckReport:
         _controllers_start(rs, rep)
     if rep.ok:
         _sampled_data(rs, rep, n_samples)
+    b = run_budget(rs.config, rs.plant)  # (within it: build_run refused it otherwise)
+    free = "memory free unknown" if b.available is None else f"{gib(b.available)} free"
+    rep.info.append(
+        f"budget: {b.steps:,} steps, {b.rows:,} logged rows of {b.row_bytes} bytes: about {gib(b.bytes)} of logs at "
+        f"the peak ({free}; at most {MAX_STEPS:.0e} steps)"
+    )
     return rep
 
 

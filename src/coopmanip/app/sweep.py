@@ -73,7 +73,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from ..errors import InputError
-from ..io.outputs import claim_folder
+from ..io.outputs import claim_folder, named_os_error
 from .cluster import dask_client
 from .specs import _Spec
 
@@ -416,6 +416,8 @@ def write_row(folder: Path, row: dict, replace_index: bool = True) -> Path:
     try:
         pd.DataFrame([row]).to_parquet(tmp, index=False)
         os.replace(tmp, path)
+    except OSError as e:  # pyarrow's carry the errno in their text only: name the file
+        raise named_os_error(e, path) from None
     finally:
         tmp.unlink(missing_ok=True)
     if replace_index:

@@ -31,6 +31,7 @@ from ..io.outputs import (
     commit_output,
     discard_output,
     inside,
+    named_os_error,
     prepare_output,
     safe_name,
 )
@@ -185,6 +186,9 @@ def export_mjcf(scn: Scenario, text: str, out: str | os.PathLike, overwrite: boo
             with atomic_write(xml) as tmp:
                 os.replace(work / xml.name, tmp)
                 commit_output(staging)  # the meshes first: the XML that names them is renamed last
+        except OSError as e:  # a write's error names no file: the export's
+            discard_output(staging)
+            raise (named_os_error(e, assets) if e.filename is None else e) from None
         except BaseException:
             discard_output(staging)
             raise

@@ -65,6 +65,7 @@ __all__ = [
     "claim_folder",
     "FolderClaim",
     "environment_fault",
+    "named_os_error",
     "ENVIRONMENT_ERRNOS",
     "atomic_write",
     "prepare_output",
@@ -136,23 +137,53 @@ ENVIRONMENT_ERRNOS = {
 _ERRNO_IN_TEXT = re.compile(r"errno\s*=?\s*(\d+)", re.IGNORECASE)
 
 
+def _errno(e: OSError) -> int | None:
+    if e.errno is not None:
+        return e.errno
+    m = _ERRNO_IN_TEXT.search(str(e))
+    return int(m.group(1)) if m else None
+
+
+def named_os_error(e: OSError, path: str | os.PathLike) -> OSError:
+    """``e`` as an :class:`OSError` with its errno (read from the text when a library put it only
+    there) and ``path`` as the file it concerns."""
+    code = _errno(e)
+    if code is None:
+        return e
+    return OSError(code, os.strerror(code), os.fspath(path))
+
+
+_STAGED = re.compile(r"(^|/)\.([^/]+)\.partial-\d+-[0-9a-f]{8}(?=/|$)")
+_TMP = re.compile(r"(^|/)\.([^/]+)\.\d+\.[0-9a-f]{8}\.tmp$")
+
+
+def _final_name(path: str) -> str:
+    """The path a user knows for a file being staged: ``DIR/.out.partial-PID-X/results.h5`` ->
+    ``DIR/out/results.h5`` (also when staged inside ``out`` itself), ``.f.PID.X.tmp`` -> ``f``."""
+    path = _TMP.sub(r"\1\2", path)
+    m = _STAGED.search(path)
+    if m:
+        head = path[: m.start()]
+        name = m.group(2)
+        inner = head.endswith("/" + name) or head == name
+        path = (head if inner else head + m.group(1) + name) + path[m.end() :]
+    return path
+
+
 def environment_fault(e: BaseException) -> str | None:
     """One line for an :class:`OSError` that is an environment fault (:data:`ENVIRONMENT_ERRNOS`):
     the path, the cause and what to do; None for anything else (a bug). h5py and pyarrow raise
     ``OSError`` with the errno only in their text (``errno = 28``): it is read from there."""
     if not isinstance(e, OSError):
         return None
-    code = e.errno
-    if code is None:
-        m = _ERRNO_IN_TEXT.search(str(e))
-        code = int(m.group(1)) if m else None
+    code = _errno(e)
     if code not in ENVIRONMENT_ERRNOS:
         return None
     path = e.filename if e.filename is not None else None
     if path is None:
         m = re.search(r"name = '([^']*)'", str(e))
         path = m.group(1) if m else None
-    where = f"{os.fsdecode(path)}: " if path is not None else ""
+    where = f"{_final_name(os.fsdecode(path))}: " if path is not None else ""
     return f"{where}{os.strerror(code)} ({errno.errorcode.get(code, code)}); {ENVIRONMENT_ERRNOS[code]}"
 
 
@@ -171,6 +202,10 @@ def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as e:
+        if e.filename is None or os.fspath(e.filename) == os.fspath(tmp):  # a write's error names no file
+            raise named_os_error(e, path) from None
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -363,6 +398,16 @@ def _writable(anchor: Path) -> bool:
     return anchor.is_dir() and os.access(anchor, os.W_OK | os.X_OK)
 
 
+def _not_writable(what: str, home: Path) -> BadInput:
+    """The refusal of an output under ``home``, saying why (read-only filesystem, permissions)."""
+    try:
+        ro = bool(os.statvfs(home).f_flag & os.ST_RDONLY)
+    except OSError:
+        ro = False
+    why = "is on a read-only filesystem" if ro else "is not a writable folder (permissions)"
+    return BadInput(f"{what}: {home} {why}; choose a folder you can write to")
+
+
 def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out") -> Staging:
     """Lock ``out`` and make a fresh staging folder for it; refuses bad targets before any work.
 
@@ -378,7 +423,7 @@ def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: s
         raise BadInput(f"{what}: exists and is not a folder; give a folder path")
     home = _home(out)
     if not _writable(home):
-        raise BadInput(f"{what}: {home} is not a writable folder; choose a folder you can write to")
+        raise _not_writable(what, home)
     lock = _Lock(home / f".{out.name}.lock")
     try:
         lock.acquire(what)
@@ -484,7 +529,7 @@ def claim_folder(
         raise BadInput(f"{what}: exists and is not a folder; give a folder path")
     home = _home(out)
     if not _writable(home):
-        raise BadInput(f"{what}: {home} is not a writable folder; choose a folder you can write to")
+        raise _not_writable(what, home)
     lock = _Lock(home / f".{out.name}.lock")
     try:
         lock.acquire(what)

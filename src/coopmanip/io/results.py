@@ -34,6 +34,8 @@ import datetime as _dt
 import errno
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -139,14 +141,13 @@ class SimulationResult:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the HDF5 file atomically (:func:`~coopmanip.io.outputs.atomic_write`)."""
-        import h5py
         import pinocchio as pin
 
         from .. import __version__
 
         path = Path(path)
         with atomic_write(path) as tmp:
-            with h5py.File(tmp, "w") as f:
+            with _hdf5_image(tmp, path) as f:
                 f.attrs["scenario"] = self.scenario
                 f.attrs["coopmanip_version"] = __version__
                 f.attrs["pin_version"] = pin.__version__
@@ -242,6 +243,26 @@ class SimulationResult:
 
     def events_of(self, kind: str) -> list[Event]:
         return [e for e in self.events if e.kind == kind]
+
+
+@contextmanager
+def _hdf5_image(tmp: Path, path: Path) -> Iterator[Any]:
+    """An ``h5py.File`` built in memory, written to ``tmp`` in one plain write when the block ends.
+
+    HDF5 writing into a file on a full disk (or past ``ulimit -f``) fails in its own way and can
+    crash the interpreter when the file is closed (seen: SIGSEGV in h5py's dealloc); a plain
+    write raises :class:`OSError` naming ``path``, which the CLI reports in one line."""
+    import io
+
+    import h5py
+
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        yield f
+    try:
+        tmp.write_bytes(buf.getbuffer())
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
 
 
 def _shape(f, name: str) -> tuple[int, ...]:

@@ -194,6 +194,16 @@ def _camera(plant: PlantModel, result: SimulationResult) -> tuple[list[float], l
     return list(rot @ centre), list(rot @ (centre + offset))
 
 
+#: The page's Content-Security-Policy: it may fetch nothing (``default-src 'none'``), as the report
+#: and the sweep summary; its own inline scripts and styles run, and meshcat's textures and
+#: buffers come from ``data:`` and ``blob:`` URLs it makes itself.
+CSP = (
+    "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline'; "
+    "style-src 'unsafe-inline'; img-src data: blob:; connect-src data: blob:; worker-src blob:; "
+    "form-action 'none'; base-uri 'none'\">"
+)
+
+
 def view3d_html(plant: PlantModel, result: SimulationResult, title: str = "", max_frames: int = MAX_FRAMES) -> str:
     """The page's text (one file: viewer bundle, meshes and animation inlined)."""
     import umsgpack
@@ -206,6 +216,7 @@ def view3d_html(plant: PlantModel, result: SimulationResult, title: str = "", ma
 <html>
 <head>
 <meta charset="utf-8">
+{CSP}
 <title>{html.escape(title or "coopmanip 3-D view")}</title>
 <style>
 body {{ margin: 0; }}
@@ -223,6 +234,9 @@ body {{ margin: 0; }}
 <script>
 window.__view3d_errors = [];
 window.addEventListener("error", function (e) {{ window.__view3d_errors.push(String(e.message)); }});
+document.addEventListener("securitypolicyviolation", function (e) {{
+  window.__view3d_errors.push("CSP refused " + e.violatedDirective + " " + e.blockedURI);
+}});
 (function () {{
   var orig = console.error;
   console.error = function () {{
