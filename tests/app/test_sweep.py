@@ -5,6 +5,7 @@ tests time the sweep machinery (a 2-worker cluster starts in ~2 s), not the phys
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -69,7 +70,8 @@ def test_the_same_seed_gives_the_same_table(tmp_path):
 
 
 def test_a_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
-    """SIGKILL the CLI once some rows are written, run it again: every run once, none redone."""
+    """SIGKILL the CLI once some rows are written (its worker processes end with it), run it again:
+    every run once, none redone."""
     p = _write(tmp_path, mass="values = [0.05, 0.055, 0.06, 0.062, 0.065, 0.07]", scale="values = [1.0, 1.1]")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "coopmanip.cli", "sweep", str(p), "--out", str(out), "--workers", "2"]
@@ -77,8 +79,14 @@ def test_a_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     t0 = time.monotonic()
     while len(done_runs(out)) < 2 and time.monotonic() - t0 < 120 and proc.poll() is None:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its Dask workers
+    import psutil
+
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)  # the CLI only: its Dask workers must end with it
     proc.wait(timeout=30)
+    _, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive, [w.pid for w in alive]
     before = {f.name: f.stat().st_mtime_ns for f in (out / "runs.parquet").glob("run-*.parquet")}
     assert 2 <= len(before) < 12, before  # killed midway
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -124,3 +132,170 @@ def test_bad_sweep_files_are_one_line(tmp_path):
         timeout=60,
     )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+# --- resumes keyed by content, refusals before any work, one sweep per folder (issue 23) ---------------
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0") as c,
+        Client(c) as cl,
+    ):
+        yield cl
+
+
+def _files(out: Path) -> dict[str, int]:
+    return {f.name: f.stat().st_mtime_ns for f in (out / "runs.parquet").glob("run-*.parquet")}
+
+
+def test_a_changed_sweep_file_reruns_what_changed_and_never_relabels_old_rows(tmp_path, client):
+    from coopmanip.app.sweep import variant_key
+
+    out = tmp_path / "out"
+    spec, text = load_sweep(_write(tmp_path, mass="values = [0.05, 0.06, 0.07, 0.08]", scale="values = [1.0]"))
+    assert len(sweep(spec, text, out, client=client)) == 4
+    first = read_runs(out).set_index("param:object.mass")
+    kept = _files(out)
+    # 0.07 and 0.08 stay (now runs 0 and 1), 0.05 and 0.06 are gone, 0.09 and 0.1 are new
+    spec, text = load_sweep(_write(tmp_path, mass="values = [0.07, 0.08, 0.09, 0.1]", scale="values = [1.0]"))
+    rows = sweep(spec, text, out, client=client)
+    assert sorted(r["param:object.mass"] for r in rows) == [0.09, 0.1]
+    df = read_runs(out)
+    assert list(df["run"]) == [0, 1, 2, 3] and list(df["param:object.mass"]) == [0.07, 0.08, 0.09, 0.1]
+    for m in (0.07, 0.08):  # the same rows, moved to their new index, not run again
+        row = df.set_index("param:object.mass").loc[m]
+        assert (
+            row["wall_s"] == first.loc[m, "wall_s"]
+            and row["max_position_error_m"] == first.loc[m, "max_position_error_m"]
+        )
+    for _, row in df.iterrows():  # every row's key is its own variant's
+        values = {"object.mass": row["param:object.mass"], "arms.0.truth.link_mass_scale": 1.0}
+        assert row["key"] == variant_key(text, values, spec.duration)
+    assert len(_files(out)) == 4 and len(set(_files(out)) & set(kept)) == 0  # (kept rows got their new index)
+    # the issue's case: [0.05 .. 0.08] -> [5, 6, 7, 8] runs all four, and the table shows what ran
+    spec, text = load_sweep(_write(tmp_path, mass="values = [5.0, 6.0, 7.0, 8.0]", scale="values = [1.0]"))
+    assert len(sweep(spec, text, out, client=client)) == 4
+    assert list(read_runs(out)["param:object.mass"]) == [5.0, 6.0, 7.0, 8.0]
+    # another duration (or base scenario text) is another variant for every row
+    assert len(sweep(spec.model_copy(update={"duration": 0.1}), text, out, client=client)) == 4
+    assert len(sweep(spec.model_copy(update={"duration": 0.1}), text, out, client=client)) == 0  # all kept
+
+
+@pytest.mark.parametrize(
+    "params, words",
+    [
+        ('path = "object.mass"\nvalues = [0.05]\n[[parameters]]\npath = "object.mass"\nvalues = [0.07]', "given twice"),
+        (
+            'path = "object"\nvalues = [{ mass = 1.0 }]\n[[parameters]]\npath = "object.mass"\nvalues = [0.07]',
+            "lies inside",
+        ),
+        ('path = "arms.99.x"\nvalues = [1]', "is not an index of a list of 2"),
+        ('path = "arms.0.x"\nvalues = [1]', "the scenario has no field arms[0].x"),
+        ('path = "controller.g_zz"\nvalues = [1]', "no field controller.g_zz"),
+        (
+            f'path = "object.mass"\nvalues = [{", ".join(["0.05"] * 400)}]\n[[parameters]]\n'
+            f'path = "arms.0.truth.link_mass_scale"\nvalues = [{", ".join(["1.0"] * 300)}]',
+            "plans 1.2e+05 runs (400 x 300)",
+        ),
+    ],
+    ids=["duplicate", "overlap", "index", "unknown key", "unknown gain", "grid too large"],
+)
+def test_bad_parameters_are_refused_in_one_line_before_any_cluster(params, words, tmp_path, capsys):
+    from coopmanip.cli import main
+
+    p = tmp_path / "bad.toml"
+    p.write_text(f'name = "b"\nscenario = "paper-exp-adaptive"\nduration = 0.2\n[[parameters]]\n{params}\n')
+    with pytest.raises(InputError, match=re.escape(words)):
+        load_sweep(p)
+    assert main(["sweep", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and not (tmp_path / "o").exists()
+
+
+def test_one_sweep_per_folder_and_a_folder_of_other_files_needs_overwrite(tmp_path, client):
+    from coopmanip.io.outputs import BusyOutput, claim_folder
+
+    spec, text = load_sweep(_write(tmp_path, mass="values = [0.05]", scale="values = [1.0]"))
+    out = tmp_path / "out"
+    held = claim_folder(out, overwrite=False, ours=lambda rel: True, kind="x")  # another sweep writing there
+    try:
+        with pytest.raises(BusyOutput, match=f"pid {os.getpid()}"):
+            sweep(spec, text, out, client=client)
+    finally:
+        held.release()
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match=r"not a sweep's \(notes.txt\).*--overwrite"):
+        sweep(spec, text, out, client=client)
+    assert sweep(spec, text, out, client=client, overwrite=True) and (out / "notes.txt").read_text() == "mine"
+    rows = _files(out)
+    assert len(sweep(spec, text, out, client=client, overwrite=True)) == 1  # started over: run again
+    assert (out / "notes.txt").read_text() == "mine" and set(_files(out)) == set(rows)
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_bad_workers_and_schedulers_are_one_line_before_anything_starts(tmp_path, capsys, monkeypatch):
+    import socket
+    import threading
+
+    import coopmanip.app.cluster as cluster
+    from coopmanip.cli import main
+
+    p = _write(tmp_path, mass="values = [0.05]", scale="values = [1.0]")
+    # a port that accepts and answers, but not Dask's protocol (an HTTP server's reply)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen()
+
+    def answer():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            conn.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+
+    threading.Thread(target=answer, daemon=True).start()
+    monkeypatch.setattr(cluster, "HANDSHAKE_TIMEOUT", 1.0)
+    cases = [
+        (["--workers", "0"], "--workers 0: give a whole number"),
+        (["--workers", "-1"], "--workers -1"),
+        (["--workers", "100000"], "from 1 to"),
+        (["--scheduler", "notanaddress"], "tcp://HOST:PORT"),
+        (["--scheduler", f"tcp://127.0.0.1:{_closed_port()}"], "connection refused"),
+        (["--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}"], "no Dask scheduler answered there within 1 s"),
+    ]
+    try:
+        for args, words in cases:
+            for verb in (
+                ["sweep", str(p), "--out", str(tmp_path / "o")],
+                ["tune", "paper-exp-adaptive", "--out", str(tmp_path / "t.toml")],
+            ):
+                assert main([*verb, *args]) == 2, (verb, args)
+                err = capsys.readouterr().err
+                assert err.count("\n") == 1 and words in err, err
+    finally:
+        srv.close()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["s.toml"]  # nothing written, no evidence folder
+
+
+def test_a_scheduler_off_this_machine_without_tls_gets_a_warning():
+    from coopmanip.app.cluster import parse_scheduler, scheduler_warnings
+
+    (w,) = scheduler_warnings("tcp://10.1.2.3:8786")
+    assert "not TLS" in w and "unpickle" in w and "docs/sweeps.md" in w
+    assert scheduler_warnings("10.1.2.3:8786") == [w]  # tcp:// by default
+    for quiet in ("tls://10.1.2.3:8786", "tcp://127.0.0.1:8786", "tcp://localhost:8786", "tcp://[::1]:8786", None):
+        assert scheduler_warnings(quiet) == []
+    assert parse_scheduler("tcp://[::1]:8786").host == "::1"

@@ -352,6 +352,48 @@ def test_the_cli_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, caps
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.toml"]
 
 
+UNCERTAINTY = 'name = "u"\nscenario = "paper-exp-adaptive"\nduration = 0.2\n[[parameters]]\n{}\n'
+
+
+@pytest.mark.parametrize(
+    "parameter, words",
+    [
+        ('path = "arms.99.truth.link_mass_scale"\nvalues = [1.0]', "'99' is not an index of a list of 2"),
+        ('path = "object.colour"\nvalues = [1.0]', "the scenario has no field object.colour"),
+        (
+            'path = "object.mass"\nvalues = [0.062, -1.0]',
+            "sample 1 (object.mass = -1.0): object.mass: must be a positive",
+        ),
+        (
+            'path = "arms.1.base.position"\nvalues = [[3.0, 0.0, 0.0]]',
+            "sample 0 (arms.1.base.position = [3.0, 0.0, 0.0]): agent 1 (planar_widowx): cannot reach",
+        ),
+        (
+            'path = "object"\nvalues = [{ mass = 1.0 }]\n[[parameters]]\npath = "object.mass"\nvalues = [1.0]',
+            "lies inside",
+        ),
+    ],
+    ids=["index", "unknown key", "bad value", "unreachable", "overlap"],
+)
+def test_a_bad_uncertainty_file_is_refused_in_one_line_before_the_first_trial(parameter, words, tmp_path, capsys):
+    unc = tmp_path / "u.toml"
+    unc.write_text(UNCERTAINTY.format(parameter))
+    args = ["tune", "paper-exp-adaptive", "--out", str(tmp_path / "t.toml"), "--uncertainty", str(unc), "--trials", "2"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["u.toml"]  # no cluster, no evidence folder
+
+
+def test_a_tuned_gain_inside_an_uncertain_table_is_refused():
+    scn, _ = load_scenario("paper-exp-adaptive")
+    gains = ["controller.k_p"]
+    with pytest.raises(InputError, match="controller.k_p, which is also tuned"):
+        dataclasses.replace(
+            settings_for(scn, gains=gains, trials=1, duration=0.2), uncertainty=({"controller": {"k_p": 2.0}},)
+        )
+
+
 # --- the shipped tuning ----------------------------------------------------------------------
 
 

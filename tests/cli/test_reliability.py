@@ -7,6 +7,7 @@ The subprocess tests run the real executable on the planar ``paper-exp-adaptive`
 3 simulated s per wall s here) and are bounded by timeouts."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -361,3 +362,90 @@ def test_an_interrupted_reproduce_ends_at_once_and_writes_nothing(tmp_path):
     assert code == 130 and time.monotonic() - t0 < 15, err[-2000:]
     assert err.rstrip().endswith("coopmanip: interrupted; nothing was written") and "Traceback" not in err
     assert sorted(q.name for q in tmp_path.iterdir()) == ["run.err"]
+
+
+# --- never orphaned, never locked out (issue 23) -------------------------------------------------------
+
+
+@pytest.mark.slow  # 10 s: reproduce starts its pool and first scenarios
+def test_a_killed_reproduce_takes_its_workers_with_it_and_leaves_the_folder_free(tmp_path):
+    """SIGKILL to the main process only: its forked pool workers end with it (PR_SET_PDEATHSIG)
+    and hold no lock, so the next command into the folder is not refused as "writing there"."""
+    import psutil
+
+    out = tmp_path / "paper"
+    p = start(tmp_path, "-v", "reproduce", "--out", str(out), "--jobs", "2")
+    wait_for(tmp_path, "simulating", p, timeout=60)
+    workers = psutil.Process(p.pid).children(recursive=True)
+    assert len(workers) >= 2
+    p.send_signal(signal.SIGKILL)
+    finish(p)
+    _, alive = psutil.wait_procs(workers, timeout=10)
+    assert not alive, [w.cmdline() for w in alive]
+    r = subprocess.run([*CLI, "clean", str(out)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and f".paper.partial-{p.pid}-" in r.stdout, r.stderr
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["run.err"]
+
+
+def test_a_forked_child_does_not_inherit_the_output_lock(tmp_path):
+    from coopmanip.io.outputs import discard_output, prepare_output
+
+    st = prepare_output(tmp_path / "o")
+    fd = st.lock.fd
+    pid = os.fork()
+    if pid == 0:  # the child: its copy of the lock's descriptor is closed at the fork
+        try:
+            os.fstat(fd)
+            code = 1
+        except OSError:
+            code = 0
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    os.fstat(fd)  # the parent still holds it
+    discard_output(st)
+
+
+def test_a_lock_whose_owner_is_dead_is_stale_and_taken_over(tmp_path, caplog):
+    """A leftover process holds the folder's flock, but the PID in the lock file is dead (the
+    command that took it was killed): the next command takes the lock over."""
+    from coopmanip.io.outputs import BusyOutput, commit_output, prepare_output
+
+    lock = tmp_path / ".o.lock"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(lock), "999999999"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        st = prepare_output(tmp_path / "o")  # not BusyOutput
+        assert st.lock.took_over == "999999999" and "taken over" in caplog.text
+        (st.path / "f.txt").write_text("x")
+        commit_output(st)
+        assert (tmp_path / "o" / "f.txt").read_text() == "x"
+        # a live owner still blocks (the folder exists now: its lock is inside it)
+        holder2 = subprocess.Popen(
+            [sys.executable, "-c", HOLD_LOCK, str(tmp_path / "o" / ".o.lock"), "self"],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert holder2.stdout.readline().strip() == "locked"
+            with pytest.raises(BusyOutput, match=f"pid {holder2.pid}"):
+                prepare_output(tmp_path / "o", overwrite=True)
+        finally:
+            holder2.kill()
+            holder2.wait()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+#: Lock ``argv[1]`` (flock, as coopmanip does), write ``argv[2]`` (a PID, or "self") into it, wait.
+HOLD_LOCK = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o644)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, (str(os.getpid()) if sys.argv[2] == "self" else sys.argv[2]).encode() + b"\\n")
+print("locked", flush=True)
+time.sleep(120)
+"""

@@ -60,6 +60,19 @@ def test_chromium_draws_the_view(view, tmp_path, chromium):
     assert np.isfinite(rgb).all()
 
 
+def test_the_view_may_load_nothing_its_csp_refuses_and_reports_it(view, tmp_path, chromium):
+    """Like the report and the sweep summary: a Content-Security-Policy that fetches nothing. An
+    image from elsewhere slipped into the page is refused, and the page's status line says so."""
+    text = view.read_text(encoding="utf-8")
+    assert "Content-Security-Policy" in text and "default-src 'none'" in text
+    assert text.index("Content-Security-Policy") < text.index("<script")  # before anything runs
+    hostile = tmp_path / "hostile.html"
+    hostile.write_text(text.replace("<body>", '<body>\n<img src="https://example.invalid/x.png">', 1), encoding="utf-8")
+    dom = chromium("--dump-dom", hostile.resolve().as_uri()).stdout
+    status = re.search(r'<pre id="view3d-status"[^>]*>([^<]*)<', dom).group(1)
+    assert "CSP refused img-src https://example.invalid/x.png" in status, status
+
+
 def test_report_embeds_the_view(view, tmp_path, chromium):
     from coopmanip.viz.report import write_report
 

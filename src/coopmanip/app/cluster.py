@@ -191,7 +191,7 @@ def _remote_client(address: str):
     try:
         _handshake(a)
         client = Client(str(a), timeout=HANDSHAKE_TIMEOUT)
-    except (OSError, TimeoutError, ValueError, TypeError) as e:  # (junk decoded as Dask's frames)
+    except Exception as e:  # time-outs, and whatever another server's bytes decode to as Dask's frames
         raise InputError(
             f"--scheduler {address}: no Dask scheduler answered there within {HANDSHAKE_TIMEOUT:g} s "
             f"({type(e).__name__}); is it a Dask scheduler (`dask scheduler` prints its address)?"

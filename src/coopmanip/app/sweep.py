@@ -451,7 +451,7 @@ def _kept_rows(folder: Path, runs: Sequence[SweepRun], keys: Sequence[str]) -> t
     for p in sorted(folder.glob("run-*.parquet")):
         m = _ROW.match(p.name)
         r = want.get(m.group(2)) if m and m.group(2) else None
-        if r is None or r.run in kept:
+        if m is None or r is None or r.run in kept:
             p.unlink()
             removed += 1
             continue

@@ -19,15 +19,30 @@ time order once more: :data:`PEAK_COPIES` copies at the peak.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from ..errors import InputError
 from ..io.memory import available_memory, gib
 from ..io.results import MAX_SAMPLES
 
 if TYPE_CHECKING:
-    from .config import SimulationConfig
     from .plant import PlantModel
+
+
+class _Config(Protocol):
+    """What the budget reads of a :class:`~coopmanip.sim.config.SimulationConfig` (which calls it:
+    the module cannot import it back)."""
+
+    @property
+    def duration(self) -> float: ...
+
+    @property
+    def dt(self) -> float: ...
+
+    @property
+    def n_steps(self) -> int: ...
+
+    def logged_rows(self) -> int: ...
 
 __all__ = [
     "MAX_STEPS",
@@ -72,7 +87,7 @@ def _row_bytes(plant: PlantModel) -> int:
     return per_row * _F8
 
 
-def run_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
+def run_budget(config: _Config, plant: PlantModel) -> RunBudget:
     """The cost of running ``config`` on ``plant`` (module docstring); nothing is allocated."""
     steps = config.n_steps
     rows = config.logged_rows()
@@ -80,7 +95,7 @@ def run_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
     return RunBudget(steps, rows, rb, rows * rb * PEAK_COPIES, available_memory())
 
 
-def check_budget(config: SimulationConfig, plant: PlantModel) -> RunBudget:
+def check_budget(config: _Config, plant: PlantModel) -> RunBudget:
     """:func:`run_budget`, refused with an :class:`~coopmanip.errors.InputError` naming the
     estimate when the steps exceed :data:`MAX_STEPS` or the logs the free memory."""
     b = run_budget(config, plant)
