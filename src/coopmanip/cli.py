@@ -414,7 +414,8 @@ def _quiet_dask(args) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from .app.sweep import load_sweep, read_runs, sweep
+    from .app.sweep import done_runs, load_sweep, read_runs, sweep
+    from .app.sweep_summary import QUICK_SUMMARY_ROWS, write_summary
 
     spec, text = load_sweep(args.sweep)
     _cluster_options(args)
@@ -437,10 +438,14 @@ def cmd_sweep(args) -> int:
             f"coopmanip: interrupted; the finished runs are kept in {args.out}/runs.parquet: the same command resumes",
             file=sys.stderr,
         )
-        if not args.no_summary and len(read_runs(args.out)):  # the runs so far, as a page
-            from .app.sweep_summary import write_summary
-
+        n = len(done_runs(args.out))
+        if not args.no_summary and 0 < n <= QUICK_SUMMARY_ROWS:  # the runs so far, as a page
             print(f"summary of the runs so far: {write_summary(args.out)}", file=sys.stderr)
+        elif not args.no_summary and n:  # (reading n row files takes ~2 ms each: no wait after a Ctrl-C)
+            print(
+                f"no summary of the {n} runs so far (it would take a while); it is written when the sweep ends",
+                file=sys.stderr,
+            )
         return EXIT_INTERRUPTED
     finally:
         bar.close()
@@ -454,8 +459,6 @@ def cmd_sweep(args) -> int:
         if r.get("status") == "error":
             print(f"  run {r['run']}: {r['error']}", file=sys.stderr)
     if not args.no_summary:  # also after a rerun with nothing left to run: new thresholds, new page
-        from .app.sweep_summary import write_summary
-
         print(f"summary: {write_summary(args.out)}")
     return 0
 

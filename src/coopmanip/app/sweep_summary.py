@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "SUMMARY",
+    "QUICK_SUMMARY_ROWS",
     "CriterionResult",
     "ParameterSummary",
     "Rate",
@@ -55,6 +56,9 @@ log = logging.getLogger(__name__)
 SUMMARY = "summary.html"
 #: At most this many quantile bins for a ``uniform`` parameter, and at least this many runs per bin.
 MAX_BINS, RUNS_PER_BIN = 5, 4
+#: An interrupted sweep writes the summary of its runs so far up to this many rows (each row is a
+#: file: 10 000 take a minute to read and draw, too long to wait after a Ctrl-C).
+QUICK_SUMMARY_ROWS = 1000
 #: A metric or a parameter is drawn on a log axis when all its values are > 0 and span this ratio.
 LOG_SPAN = 100.0
 

@@ -44,6 +44,7 @@ class _Config(Protocol):
 
     def logged_rows(self) -> int: ...
 
+
 __all__ = [
     "MAX_STEPS",
     "PEAK_COPIES",
