@@ -299,3 +299,15 @@ def test_a_scheduler_off_this_machine_without_tls_gets_a_warning():
     for quiet in ("tls://10.1.2.3:8786", "tcp://127.0.0.1:8786", "tcp://localhost:8786", "tcp://[::1]:8786", None):
         assert scheduler_warnings(quiet) == []
     assert parse_scheduler("tcp://[::1]:8786").host == "::1"
+
+
+def test_the_local_cluster_listens_on_loopback_only():
+    from urllib.parse import urlparse
+
+    from coopmanip.app.cluster import dask_client
+
+    with dask_client(1) as c:
+        info = c.scheduler_info()
+        assert info["address"].startswith("tcp://127.0.0.1:")
+        assert info["workers"] and all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+        assert urlparse(c.dashboard_link).hostname == "127.0.0.1"

@@ -92,9 +92,7 @@ def test_a_file_size_limit_is_one_line_and_the_previous_run_stays_intact(base_te
     assert sorted(q.name for q in tmp_path.iterdir()) == ["old", "s.toml"]
 
 
-def test_enospc_injected_into_a_run_is_one_line_naming_the_file(
-    base_text, write, tmp_path, capsys, monkeypatch
-):
+def test_enospc_injected_into_a_run_is_one_line_naming_the_file(base_text, write, tmp_path, capsys, monkeypatch):
     path = write(base_text)
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
     capsys.readouterr()

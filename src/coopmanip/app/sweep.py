@@ -74,6 +74,7 @@ from pydantic import Field, field_validator, model_validator
 
 from ..errors import InputError
 from ..io.outputs import claim_folder, named_os_error
+from ..sim.config import MAX_DURATION
 from .cluster import dask_client
 from .specs import _Spec
 
@@ -176,7 +177,7 @@ class SweepSpec(_Spec):
 
     name: str = Field(min_length=1)
     scenario: str = Field(min_length=1)
-    duration: float | None = Field(default=None, gt=0)
+    duration: float | None = Field(default=None, gt=0, le=MAX_DURATION)
     mode: Literal["grid", "random"] = "grid"
     seed: int = 0
     samples: int = Field(default=10, ge=1)

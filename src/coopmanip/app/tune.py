@@ -52,6 +52,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.outputs import atomic_write, claim_file, claim_folder
+from ..sim.config import MAX_DURATION
 from .sweep import RUNS, SweepRun, dask_client, read_runs, remove_stale_rows, run_one, variant_key, write_row
 from .tune_space import FACTOR_RANGE, Gain, _is_number, default_gains, parse_gain, short, tuned_text
 
@@ -554,8 +555,8 @@ def settings_for(
             duration = spec.duration
     full = float(scenario.simulation.duration)
     T = full if duration is None else float(duration)
-    if not T > 0:
-        raise InputError(f"--duration {T:g}: give a positive duration in seconds")
+    if not 0 < T <= MAX_DURATION:
+        raise InputError(f"--duration {T:g}: give a positive duration in seconds, at most {MAX_DURATION:g} (a day)")
     return TuneSettings(
         scenario=scenario.name,
         gains=tuple(gs),
@@ -627,27 +628,31 @@ def _check_resumable(ev: Path, out: Path, settings_json: str) -> None:
 
 
 def check_samples(settings: TuneSettings, text: str) -> None:
-    """Refuse, before the first trial, an uncertainty sample the scenario cannot take: every sample
-    (with the scenario's own gains) is validated and built; the first that fails is one InputError
-    naming it and its values (else every trial would run on error rows)."""
+    """Refuse, before the first trial, a run the scenario cannot take: every uncertainty sample
+    (or the scenario as it is), with the scenario's own gains and the candidates' duration, is
+    validated and built; the first that fails is one InputError naming it and its values (else
+    every trial would run on error rows)."""
     from pydantic import ValidationError
 
     from .build import build_run
     from .scenario import Scenario, validation_problems
     from .sweep import variant_text
 
-    if settings.uncertainty == ({},):
-        return
     for k, unc in enumerate(settings.uncertainty):
         values = ", ".join(f"{p} = {v!r}" for p, v in unc.items())
-        what = f"--uncertainty {settings.uncertainty_source}: sample {k} ({values})"
+        what = (
+            f"--uncertainty {settings.uncertainty_source}: sample {k} ({values})"
+            if unc
+            else f"{settings.scenario} over {settings.duration:g} s"
+        )
+        fix = "fix the uncertainty file" if unc else "change --duration or the scenario"
         try:
             scn = Scenario.model_validate_json(variant_text(text, unc, settings.duration), strict=True)
             build_run(scn, text)
         except ValidationError as e:
-            raise InputError(f"{what}: {validation_problems(e)[0]}; fix the uncertainty file") from None
+            raise InputError(f"{what}: {validation_problems(e)[0]}; {fix}") from None
         except InputError as e:
-            raise InputError(f"{what}: {str(e).splitlines()[0]}; fix the uncertainty file") from None
+            raise InputError(f"{what}: {str(e).splitlines()[0]}; {fix}") from None
 
 
 def tune_scenario(

@@ -408,14 +408,9 @@ def _not_writable(what: str, home: Path) -> BadInput:
     return BadInput(f"{what}: {home} {why}; choose a folder you can write to")
 
 
-def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out") -> Staging:
-    """Lock ``out`` and make a fresh staging folder for it; refuses bad targets before any work.
-
-    Refused (:class:`BadInput`, the message naming ``option``): a path that is
-    a file, an unwritable place, a folder that holds files unless
-    ``overwrite``; :class:`BusyOutput` when another command holds the lock.
-    With ``overwrite``, stale staging folders are removed.
-    """
+def _locked_folder(out: str | os.PathLike, option: str) -> tuple[Path, str, Path, _Lock]:
+    """``(absolute out, "OPTION out" for messages, where its lock lives, the acquired lock)``;
+    :class:`BadInput` for a file at ``out`` or an unwritable place, :class:`BusyOutput` when held."""
     shown = Path(out)
     out = _abs(out)
     what = f"{option} {shown}"
@@ -429,6 +424,18 @@ def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: s
         lock.acquire(what)
     except OSError as e:
         raise BadInput(f"{what}: cannot create files there ({e.strerror}); choose a writable folder") from None
+    return out, what, home, lock
+
+
+def prepare_output(out: str | os.PathLike, *, overwrite: bool = False, option: str = "--out") -> Staging:
+    """Lock ``out`` and make a fresh staging folder for it; refuses bad targets before any work.
+
+    Refused (:class:`BadInput`, the message naming ``option``): a path that is
+    a file, an unwritable place, a folder that holds files unless
+    ``overwrite``; :class:`BusyOutput` when another command holds the lock.
+    With ``overwrite``, stale staging folders are removed.
+    """
+    out, what, home, lock = _locked_folder(out, option)
     try:
         if out.is_dir() and not overwrite:
             content = sorted(
@@ -522,19 +529,7 @@ def claim_folder(
     ``overwrite``, the command's files and every file the manifest lists (coopmanip wrote them)
     are removed, and your own files are kept. :class:`BusyOutput` while another command holds it.
     """
-    shown = Path(out)
-    out = _abs(out)
-    what = f"{option} {shown}"
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"{what}: exists and is not a folder; give a folder path")
-    home = _home(out)
-    if not _writable(home):
-        raise _not_writable(what, home)
-    lock = _Lock(home / f".{out.name}.lock")
-    try:
-        lock.acquire(what)
-    except OSError as e:
-        raise BadInput(f"{what}: cannot create files there ({e.strerror}); choose a writable folder") from None
+    out, what, _, lock = _locked_folder(out, option)
     try:
         content = [f for f in _files(out) if not _own_entry(out.name, f.split("/")[0])] if out.is_dir() else []
         listed = _read_manifest(out) if out.is_dir() else set()

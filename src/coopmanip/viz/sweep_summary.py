@@ -40,6 +40,7 @@ _STATUS_STYLE = {  # colour, marker
     "completed": ("tab:green", "o"),
     "stopped": ("tab:orange", "s"),
     "diverged": ("tab:red", "X"),
+    "unphysical": ("tab:purple", "D"),  # ran to its end, but a grasp drifted or the wrench went beyond bound
 }
 _OTHER_STYLE = ("tab:gray", "^")
 _CRITERION_COLORS = ("tab:blue", "tab:purple", "tab:brown", "tab:olive", "black")
