@@ -204,6 +204,24 @@ CSP = (
 )
 
 
+#: The page's first script: it collects every error the page raises (window "error" events,
+#: console.error, and what its Content-Security-Policy refused) for the status line.
+ERRORS_SCRIPT = """<script>
+window.__view3d_errors = [];
+window.addEventListener("error", function (e) { window.__view3d_errors.push(String(e.message)); });
+document.addEventListener("securitypolicyviolation", function (e) {
+  window.__view3d_errors.push("CSP refused " + e.violatedDirective + " " + e.blockedURI);
+});
+(function () {
+  var orig = console.error;
+  console.error = function () {
+    window.__view3d_errors.push(Array.prototype.map.call(arguments, String).join(" "));
+    return orig.apply(console, arguments);
+  };
+})();
+</script>"""
+
+
 def view3d_html(plant: PlantModel, result: SimulationResult, title: str = "", max_frames: int = MAX_FRAMES) -> str:
     """The page's text (one file: viewer bundle, meshes and animation inlined)."""
     import umsgpack
@@ -231,20 +249,7 @@ body {{ margin: 0; }}
 <div id="meshcat-pane"></div>
 {_caption(result.events)}
 <pre id="view3d-status">loading</pre>
-<script>
-window.__view3d_errors = [];
-window.addEventListener("error", function (e) {{ window.__view3d_errors.push(String(e.message)); }});
-document.addEventListener("securitypolicyviolation", function (e) {{
-  window.__view3d_errors.push("CSP refused " + e.violatedDirective + " " + e.blockedURI);
-}});
-(function () {{
-  var orig = console.error;
-  console.error = function () {{
-    window.__view3d_errors.push(Array.prototype.map.call(arguments, String).join(" "));
-    return orig.apply(console, arguments);
-  }};
-}})();
-</script>
+{ERRORS_SCRIPT}
 <script>
 {bundle}
 </script>
