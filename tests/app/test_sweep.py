@@ -223,10 +223,16 @@ def test_one_sweep_per_folder_and_a_folder_of_other_files_needs_overwrite(tmp_pa
     out = tmp_path / "out"
     held = claim_folder(out, overwrite=False, ours=lambda rel: True, kind="x")  # another sweep writing there
     try:
+        assert out.is_dir()  # created at once, locked beside it and inside it
         with pytest.raises(BusyOutput, match=f"pid {os.getpid()}"):
             sweep(spec, text, out, client=client)
+        with pytest.raises(BusyOutput):  # a run too, though the folder exists now
+            from coopmanip.io.outputs import prepare_output
+
+            prepare_output(out, overwrite=True)
     finally:
         held.release()
+    assert not out.exists()  # nothing was written: the folder it made is gone
     out.mkdir()
     (out / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match=r"not a sweep's \(notes.txt\).*--overwrite"):

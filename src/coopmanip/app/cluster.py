@@ -231,13 +231,25 @@ def dask_client(workers: int = 2, scheduler: str | None = None, client: Any = No
     log.info("Dask dashboard: %s", client.dashboard_link)
     try:
         yield client
-    finally:
-        _close(client, cluster)
+    except BaseException:  # an interrupt, or an error: the runs in flight are abandoned
+        _close(client, cluster, abandon=True)
+        raise
+    _close(client, cluster)
 
 
-def _close(client: Any, cluster: Any) -> None:
-    """Close the client and the local cluster quickly (a worker still running a simulation is
-    killed with its process, not waited for)."""
+def _close(client: Any, cluster: Any, abandon: bool = False) -> None:
+    """Close the client and the local cluster quickly: the cluster is given a few seconds to stop
+    its workers, then a worker process still there (running a long simulation) is killed;
+    ``abandon`` (an interrupt): the worker processes are killed first, their runs are not wanted."""
+    import signal
+
+    def kill(pids: list[int]) -> None:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
     try:
         if client is not None:
             client.close(timeout=5)
@@ -245,16 +257,12 @@ def _close(client: Any, cluster: Any) -> None:
         log.info("closing the Dask client: %s", e)
     if cluster is None:
         return
-    import signal
-
-    for w in list(getattr(cluster, "workers", {}).values()):
-        pid = getattr(getattr(w, "process", None), "pid", None)
-        if pid:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+    procs = [getattr(w, "process", None) for w in list(getattr(cluster, "workers", {}).values())]
+    pids = [p.pid for p in procs if p is not None and getattr(p, "pid", None)]
+    if abandon:
+        kill(pids)
     try:
-        cluster.close(timeout=5)
+        cluster.close(timeout=3)
     except Exception as e:
         log.info("closing the local Dask cluster: %s", e)
+    kill(pids)

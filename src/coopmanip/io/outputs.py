@@ -502,20 +502,32 @@ def claim_file(
 @dataclass
 class FolderClaim:
     """A folder a resumable command (``sweep``, ``tune``'s evidence) writes into directly, file by
-    file, under its lock: :meth:`record` writes the manifest (every file of the command's own
-    kind there), :meth:`release` ends the claim."""
+    file, under its locks: :meth:`record` writes the manifest (every file of the command's own
+    kind there), :meth:`release` ends the claim (and removes the folders it created, if nothing
+    was written into them)."""
 
     out: Path
-    lock: _Lock
+    locks: list[_Lock]
     ours: Callable[[str], bool]
+    created: list[Path] = field(default_factory=list)
+
+    @property
+    def lock(self) -> _Lock:
+        return self.locks[-1]
 
     def record(self) -> None:
         """The manifest: the files under ``out`` that are the command's (its ``ours`` rule)."""
-        if self.out.is_dir():
+        if self.out.is_dir() and any(self.ours(f) for f in _files(self.out)):
             _write_manifest(self.out, [f for f in _files(self.out) if self.ours(f)])
 
     def release(self) -> None:
-        self.lock.release()
+        for lock in reversed(self.locks):
+            lock.release()
+        for d in reversed(self.created):  # innermost last created: out itself first
+            try:
+                d.rmdir()  # only if empty
+            except OSError:
+                break
 
 
 def claim_folder(
@@ -528,11 +540,23 @@ def claim_folder(
     else (your files, or another command's outputs) is refused (:class:`BadInput`). With
     ``overwrite``, the command's files and every file the manifest lists (coopmanip wrote them)
     are removed, and your own files are kept. :class:`BusyOutput` while another command holds it.
+
+    The folder is created at once (the command writes into it directly), and locked where
+    :func:`prepare_output` looks for a lock both before and after it exists: beside it (in its
+    nearest existing ancestor) when it is new, and inside it; so two commands never both hold it.
     """
-    out, what, _, lock = _locked_folder(out, option)
+    out, what, home, lock = _locked_folder(out, option)
+    claim = FolderClaim(out, [lock], ours)
     try:
-        content = [f for f in _files(out) if not _own_entry(out.name, f.split("/")[0])] if out.is_dir() else []
-        listed = _read_manifest(out) if out.is_dir() else set()
+        if home != out:  # new: create it (and the missing folders above it) and lock it inside too
+            missing = [p for p in (out, *out.parents) if not p.exists()]
+            out.mkdir(parents=True)
+            claim.created = list(reversed(missing))
+            inner = _Lock(out / f".{out.name}.lock")
+            inner.acquire(what)
+            claim.locks.append(inner)
+        content = [f for f in _files(out) if not _own_entry(out.name, f.split("/")[0])]
+        listed = _read_manifest(out)
         mine = [f for f in content if ours(f)]
         coopmanip = [f for f in content if f in listed and f not in mine]
         others = [f for f in content if f not in mine and f not in coopmanip]
@@ -546,9 +570,9 @@ def claim_folder(
                 "give --overwrite to start over (only what coopmanip wrote there is removed; your files are kept)"
             )
     except BaseException:
-        lock.release()
+        claim.release()
         raise
-    return FolderClaim(out, lock, ours)
+    return claim
 
 
 def _remove_file(out: Path, rel: str) -> None:
