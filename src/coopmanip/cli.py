@@ -769,7 +769,11 @@ def build_parser() -> argparse.ArgumentParser:
     s = verb("export-mjcf", cmd_export_mjcf)
     s.add_argument("scenario", help="built-in name or TOML path")
     s.add_argument("-o", "--output", required=True, metavar="FILE.xml", help="the MJCF file; meshes go to FILE_assets/")
-    s.add_argument("--overwrite", action="store_true", help="replace an existing FILE.xml and FILE_assets/")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing FILE.xml and the meshes coopmanip wrote in FILE_assets/ (your files there are kept)",
+    )
     s = verb("animate", cmd_animate)
     s.add_argument("results", help="a results.h5 written by coopmanip run")
     s.add_argument("-o", "--output", required=True, metavar="FILE", help="FILE.mp4 (H.264) or FILE.gif")
