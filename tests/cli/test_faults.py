@@ -235,3 +235,20 @@ def test_a_results_file_round_trips_through_the_checks(results):
     with h5py.File(results, "r") as f:
         assert json.loads(f.attrs["events"]) == [e.to_dict() for e in r.events]
     assert np.all(np.isfinite(r.internal_wrench))
+
+
+@pytest.mark.slow  # a 2-worker Dask cluster in a subprocess: 5-8 s
+def test_a_sweep_on_a_full_disk_is_one_line_and_keeps_its_rows(tmp_path):
+    sweep = tmp_path / "sw.toml"
+    sweep.write_text(
+        'name = "m"\nscenario = "paper-exp-adaptive"\nduration = 0.2\n[[parameters]]\npath = "object.mass"\n'
+        "values = [0.05, 0.06]\n"
+    )
+    p = _limited(["sweep", str(sweep), "--out", "s"], tmp_path)  # rows fit in 20 kB, the summary page does not
+    (line,) = _error_lines(p.stderr)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert line.startswith("coopmanip: error: s/summary.html: File too large (EFBIG)")  # the path as given
+    from coopmanip.app.sweep import read_runs
+
+    assert sorted(read_runs(tmp_path / "s")["param:object.mass"]) == [0.05, 0.06]
+    assert not list(tmp_path.glob(".s.*")) and not list((tmp_path / "s").glob(".s.lock"))  # the locks are gone

@@ -558,8 +558,7 @@ def sweep(
         with dask_client(workers, scheduler, client) as c:
             return _run_sweep(spec, base_text, out, runs, c, keep_results, progress)
     finally:
-        claim.record()
-        claim.release()
+        claim.close()
 
 
 def _run_sweep(

@@ -697,8 +697,7 @@ def tune_scenario(
                 result = tune(settings, text, ev, client=c, progress=progress)
                 tuned = _write_tuned(scenario, text, out, ev, result)
             finally:
-                claim.record()
-                claim.release()
+                claim.close()
     return TuneOutcome(result, tuned, ev)
 
 

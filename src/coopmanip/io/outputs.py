@@ -520,6 +520,16 @@ class FolderClaim:
         if self.out.is_dir() and any(self.ours(f) for f in _files(self.out)):
             _write_manifest(self.out, [f for f in _files(self.out) if self.ours(f)])
 
+    def close(self) -> None:
+        """:meth:`record` (when it can: a full disk must not keep the folder locked), then
+        :meth:`release`."""
+        try:
+            self.record()
+        except OSError as e:
+            log.warning("%s: the manifest could not be written (%s)", self.out, e.strerror or e)
+        finally:
+            self.release()
+
     def release(self) -> None:
         for lock in reversed(self.locks):
             lock.release()
