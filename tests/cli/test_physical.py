@@ -112,7 +112,8 @@ def planar():
 def test_the_budget_counts_rows_times_bytes_and_refuses_beyond_the_step_cap(planar):
     cfg = planar.config
     b = budget.run_budget(cfg, planar.plant)
-    assert b.steps == cfg.n_steps == 50 and b.rows == cfg.logged_rows() == 50
+    # the logged rows, and the last 50 control periods' steps kept for a stop (here all 50 steps)
+    assert b.steps == cfg.n_steps == 50 and b.rows == cfg.logged_rows() + cfg.tail_steps() == 50 + 50
     # per row: time, pose (3 + 4), twist, the desired ones, residual, 6 N internal wrench; per
     # planar WidowX (nq = nv = 3): q, dq, tau_cmd, tau, its wrench and the internals' bound
     per_arm = 3 + 3 * 3 + 6 + budget.INTERNALS_PER_JOINT * 3 + budget.INTERNALS_BASE
@@ -121,6 +122,14 @@ def test_the_budget_counts_rows_times_bytes_and_refuses_beyond_the_step_cap(plan
     long = dataclasses.replace(cfg, duration=86400.0, dt=1e-3 / 2)  # 1.7e8 steps
     with pytest.raises(InputError, match=r"1\.73e\+08 steps, more than the 1e\+08"):
         budget.check_budget(long, planar.plant)
+
+
+def test_a_slow_control_rate_on_a_fine_step_counts_its_tail(planar):
+    """A stopped run logs every step of its last 50 control periods: at 1 Hz with dt = 1 us that is
+    5e7 steps, kept whatever log_every is (the Python deque and the C++ tail buffer alike)."""
+    cfg = dataclasses.replace(planar.config, duration=100.0, dt=1e-6, control_rate=1.0, log_every=10**6)
+    assert cfg.tail_steps() == 50 * 10**6 and cfg.logged_rows() == 100
+    assert budget.run_budget(cfg, planar.plant).rows == 100 + 50 * 10**6
 
 
 def test_a_run_whose_logs_exceed_the_free_memory_is_refused_with_the_estimate(planar, monkeypatch):

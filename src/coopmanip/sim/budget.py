@@ -8,7 +8,8 @@ memory the machine has free now (:func:`~coopmanip.io.memory.available_memory`).
 ``dt = 1e-9`` are refused in a few microseconds instead of allocating for minutes.
 
 The estimate (:func:`run_budget`) counts every logged row (:meth:`SimulationConfig.logged_rows`)
-times the bytes of one row: time, the object's pose, twist and the desired ones, the residual
+and every step kept to be logged if the run stops (:meth:`SimulationConfig.tail_steps`: the last
+50 control periods; a slow control rate on a fine step makes that many) times the bytes of one row: time, the object's pose, twist and the desired ones, the residual
 and the internal wrench, and per agent its joints, commands, torques, grasp wrench and the
 controller's internals (:data:`INTERNALS_PER_JOINT` per joint plus :data:`INTERNALS_BASE`, an
 upper bound of the built-in laws: the adaptive law on a UR5 logs 107 numbers). The compiled
@@ -43,6 +44,8 @@ class _Config(Protocol):
     def n_steps(self) -> int: ...
 
     def logged_rows(self) -> int: ...
+
+    def tail_steps(self) -> int: ...
 
 
 __all__ = [
@@ -91,7 +94,7 @@ def _row_bytes(plant: PlantModel) -> int:
 def run_budget(config: _Config, plant: PlantModel) -> RunBudget:
     """The cost of running ``config`` on ``plant`` (module docstring); nothing is allocated."""
     steps = config.n_steps
-    rows = config.logged_rows()
+    rows = config.logged_rows() + config.tail_steps()  # (the tail: a stopped run logs those steps too)
     rb = _row_bytes(plant)
     return RunBudget(steps, rows, rb, rows * rb * PEAK_COPIES, available_memory())
 

@@ -23,6 +23,7 @@ __all__ = [
     "DRIFT_TOLERANCE",
     "DT_RANGE",
     "MAX_DURATION",
+    "TAIL_PERIODS",
 ]
 
 #: Physics engines a run can use (``SimulationConfig.backend``); see :mod:`coopmanip.sim.engines`.
@@ -41,6 +42,9 @@ DRIFT_TOLERANCE = {"pinocchio": 1e-6, "mujoco": 1e-4}
 DT_RANGE = (1e-6, 0.1)
 #: The longest simulated duration (s) a run accepts: one day (the paper's runs are 10 to 70 s).
 MAX_DURATION = 86400.0
+#: Control periods before a stop (or a divergence) that are always logged at every step,
+#: whatever ``log_every``: the figures then show the exit itself (both loops keep them).
+TAIL_PERIODS = 50
 #: How the controllers run (``SimulationConfig.control``): ``"sampled"``, zero-order hold at
 #: ``control_rate``, as a digital controller; ``"continuous"``, evaluated inside the
 #: integrator at every stage, as the paper's MATLAB simulation (:mod:`coopmanip.sim.continuous`).
@@ -238,6 +242,11 @@ class SimulationConfig:
         while K < n and K * self.dt < self.log_dense_until:
             K += 1
         return K + sparse - (-(-K // e))  # dense ones, plus the sparse ones from K on
+
+    def tail_steps(self) -> int:
+        """The steps a loop keeps besides its logged rows, to log them if the run stops: every step of
+        the last :data:`TAIL_PERIODS` control periods (at most the run's steps)."""
+        return min(self.n_steps, TAIL_PERIODS * self.control_every())
 
     def logged(self, k: int) -> bool:
         """Whether step ``k`` is recorded."""

@@ -11,15 +11,11 @@ from ..io.results import AgentRecord, Event, SimulationResult
 from ..models.grasp import LoadDistribution, distribution_matrix, grasp_matrix, internal_wrench_projector
 from ..models.trajectory import Trajectory
 from .agents import AgentBank, ControlStats
-from .config import SimulationConfig
+from .config import TAIL_PERIODS, SimulationConfig
 from .engines import Engine, EngineStep
 from .plant import PlantData, PlantModel, constraint_residual, object_pose, object_twist
 
 __all__ = ["Recorder", "agent_attrs", "joint_names", "run_attrs", "TAIL_PERIODS"]
-
-#: Control periods before a stop (or a divergence) that are always logged at every step,
-#: whatever ``log_every``: the figures then show the exit itself.
-TAIL_PERIODS = 50
 
 
 def joint_names(model) -> list[str]:
@@ -108,7 +104,7 @@ class Recorder:
             for a in plant.arms
         ]
         self.internals: list[dict[str, np.ndarray]] = [{} for _ in range(N)]
-        self.tail: deque = deque(maxlen=TAIL_PERIODS * config.control_every())
+        self.tail: deque = deque(maxlen=config.tail_steps())
 
     def record(self, t: float, q: np.ndarray, v: np.ndarray, step: EngineStep, bank: AgentBank) -> float:
         """Log the state at ``t`` (s) with the step's grasp wrenches; returns the constraint residual."""
