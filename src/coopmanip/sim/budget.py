@@ -8,13 +8,14 @@ memory the machine has free now (:func:`~coopmanip.io.memory.available_memory`).
 ``dt = 1e-9`` are refused in a few microseconds instead of allocating for minutes.
 
 The estimate (:func:`run_budget`) counts every logged row (:meth:`SimulationConfig.logged_rows`)
-and every step kept to be logged if the run stops (:meth:`SimulationConfig.tail_steps`: the last
-50 control periods; a slow control rate on a fine step makes that many) times the bytes of one row: time, the object's pose, twist and the desired ones, the residual
-and the internal wrench, and per agent its joints, commands, torques, grasp wrench and the
-controller's internals (:data:`INTERNALS_PER_JOINT` per joint plus :data:`INTERNALS_BASE`, an
-upper bound of the built-in laws: the adaptive law on a UR5 logs 107 numbers). The compiled
-loop keeps its logs in C++ and copies them into NumPy, and a stopped run's rows are put in
-time order once more: :data:`PEAK_COPIES` copies at the peak.
+and every step kept to be logged if the run stops (:meth:`SimulationConfig.tail_steps`: the
+last 50 control periods; a slow control rate on a fine step makes many) times the bytes of one
+row: time, the object's pose, twist and the desired ones, the residual and the internal
+wrench, and per agent its joints, commands, torques, grasp wrench and the controller's
+internals (:data:`INTERNALS_PER_JOINT` per joint plus :data:`INTERNALS_BASE`, an upper bound
+of the built-in laws: the adaptive law on a UR5 logs 107 numbers). The compiled loop keeps its
+logs in C++ and copies them into NumPy, and a stopped run's rows are put in time order once
+more: :data:`PEAK_COPIES` copies at the peak.
 """
 
 from __future__ import annotations
