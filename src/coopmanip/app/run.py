@@ -61,7 +61,10 @@ def with_duration(scn: Scenario, duration: float | None) -> Scenario:
     if duration is None:
         return scn
     if not (np.isfinite(duration) and 0 < duration <= MAX_DURATION):
-        raise BadInput(f"--duration {duration:g}: give a positive number of seconds, at most {MAX_DURATION:g} (a day)")
+        steps = f"{duration / scn.simulation.dt:.3g} steps at dt = {scn.simulation.dt:g} s"
+        raise BadInput(
+            f"--duration {duration:g} ({steps}): give a positive number of seconds, at most {MAX_DURATION:g} (a day)"
+        )
     return scn.model_copy(update={"simulation": scn.simulation.model_copy(update={"duration": float(duration)})})
 
 

@@ -138,16 +138,19 @@ class SimulationConfig:
     atol: float = 1e-8
 
     def __post_init__(self) -> None:
+        known = np.isfinite(self.duration) and np.isfinite(self.dt) and self.dt > 0
+        steps = f"{self.duration / self.dt:.3g} steps" if known else "?"  # the estimate, in both messages
         if not (np.isfinite(self.duration) and 0 < self.duration <= MAX_DURATION):
             raise InputError(
-                f"duration {self.duration:g} s: give a positive number of seconds, at most {MAX_DURATION:g} "
-                "(one day of simulated time; the paper's runs last 10 to 70 s)"
+                f"duration {self.duration:g} s ({steps} at dt = {self.dt:g} s): give a positive number of seconds, "
+                f"at most {MAX_DURATION:g} (one day of simulated time; the paper's runs last 10 to 70 s)"
             )
         lo, hi = DT_RANGE
         if not (np.isfinite(self.dt) and lo <= self.dt <= hi):
             raise InputError(
-                f"dt {self.dt:g} s: must be within [{lo:g}, {hi:g}] s (a step below 1 us is faster than any "
-                "control loop modelled here and makes billions of steps; above 0.1 s RK4 misses the arms' dynamics)"
+                f"dt {self.dt:g} s ({steps} in {self.duration:g} s): must be within [{lo:g}, {hi:g}] s (a step below "
+                "1 us is faster than any control loop modelled here and makes billions of steps; above 0.1 s RK4 "
+                "misses the arms' dynamics)"
             )
         if self.scheme not in SCHEMES:
             raise InputError(f"scheme must be one of {', '.join(SCHEMES)}")
