@@ -135,3 +135,29 @@ def test_a_single_file_output_is_checked_before_any_work(verb, tmp_path, capsys,
         code, _, err = run_cli(capsys, *what, "-o", str(target))
         assert code == 2 and words in err and err.count("\n") == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["folder"]
+
+
+@pytest.mark.slow  # two Dask clusters and both engines: ~15 s
+def test_sweep_tune_and_compare_with_hostile_names_write_inside_their_outputs(tmp_path, capsys, monkeypatch):
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    from coopmanip.app.scenario import scenario_text
+
+    text, _ = scenario_text("paper-exp-adaptive")  # a controller with gains to tune
+    assert text.count('name = "paper-exp-adaptive"') == 1
+    (work / "s.toml").write_text(text.replace('name = "paper-exp-adaptive"', 'name = "../../escaped"'))
+    (work / "sw.toml").write_text(
+        'name = "../../../sweep\\u0020x"\nscenario = "s.toml"\nduration = 0.1\n[[parameters]]\npath = "object.mass"\n'
+        "values = [0.05, 0.06]\n"
+    )
+    code, _, err = run_cli(capsys, "sweep", "sw.toml", "--out", "sw", "--workers", "1")
+    assert code == 0, err
+    args = ["tune", "s.toml", "--out", "t.toml", "--trials", "1", "--duration", "0.1", "--workers", "1"]
+    code, _, err = run_cli(capsys, *args, "--no-verify")
+    assert code in (0, 1), err  # tuned or no feasible candidate: either way inside its outputs
+    code, _, err = run_cli(capsys, "compare", "s.toml", "--out", "cmp", "--duration", "0.05")
+    assert code == 0, err
+    tops = {w.split("/")[0] for w in _tree(work)}
+    assert tops <= {"s.toml", "sw.toml", "sw", "t.toml", "t-evidence", "cmp"}, tops
+    assert _tree(tmp_path) == {"a", "a/b"} | {f"a/b/{w}" for w in _tree(work)}  # nothing above
