@@ -1,10 +1,11 @@
 """Command-line interface ``coopmanip``: parses, calls the library, prints. Only this module prints.
 
-Exit status: 0 done; 1 a run that a controller stopped (a funnel left) or
-that diverged (its results are still written, the event is printed); 2 bad
-input (scenario, robot, grasp, funnel, output folder: one line
-``coopmanip: error: ...`` naming the field and the fix, nothing left
-behind); 3 an internal error (a bug: one line without ``-v``, the traceback
+Exit status: 0 done; 1 a run that a controller stopped (a funnel left),
+that diverged or that ended unphysical (its results are still written, the
+event is printed); 2 bad input (scenario, robot, grasp, funnel, output folder:
+one line ``coopmanip: error: ...`` naming the field and the fix, nothing left
+behind), or an environment fault (a full disk, a read-only folder, ...: one
+line naming the path and the cause); 3 an internal error (a bug: one line without ``-v``, the traceback
 with it); 130 interrupted (Ctrl-C or SIGTERM; ``run`` keeps what it
 simulated, status "interrupted"). A closed stdout pipe ends quietly.
 """
@@ -344,6 +345,7 @@ def cmd_tune(args) -> int:
     from .app.tune import evidence_dir, settings_for, tune_scenario
 
     scn, text = _load(args.scenario)
+    _cluster_options(args)
     settings = settings_for(
         scn,
         gains=args.gain or (),
@@ -429,6 +431,18 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _cluster_options(args) -> None:
+    """Refuse bad --workers / --scheduler before any work; print the scheduler's security warning."""
+    from .app.cluster import check_scheduler, check_workers, scheduler_warnings
+
+    if args.scheduler is None:
+        check_workers(args.workers)
+        return
+    for w in scheduler_warnings(args.scheduler):  # (a malformed address is refused here)
+        print(f"coopmanip: warning: {w}", file=sys.stderr)
+    check_scheduler(args.scheduler)
+
+
 def _quiet_dask(args) -> None:
     """Without -v: Dask logs every cluster start and stop at INFO, Optuna every study."""
     if not args.verbose:
@@ -439,10 +453,12 @@ def _quiet_dask(args) -> None:
 
 def cmd_sweep(args) -> int:
     from .app.scenario import scenario_folder
-    from .app.sweep import base_scenario, load_sweep, read_runs, sweep
+    from .app.sweep import base_scenario, done_runs, load_sweep, read_runs, sweep
+    from .app.sweep_summary import QUICK_SUMMARY_ROWS, write_summary
 
     spec, text = load_sweep(args.sweep)
     law_folder = scenario_folder(base_scenario(spec, args.sweep))
+    _cluster_options(args)
     _quiet_dask(args)
     bar = Progress(spec.name, enabled=not args.verbose)
     try:
@@ -455,6 +471,7 @@ def cmd_sweep(args) -> int:
             keep_results=args.keep_results,
             progress=lambda done, total: bar(done / total),
             law_folder=str(law_folder) if law_folder is not None else None,
+            overwrite=args.overwrite,
         )
     except KeyboardInterrupt:
         bar.close()
@@ -462,10 +479,14 @@ def cmd_sweep(args) -> int:
             f"coopmanip: interrupted; the finished runs are kept in {args.out}/runs.parquet: the same command resumes",
             file=sys.stderr,
         )
-        if not args.no_summary and len(read_runs(args.out)):  # the runs so far, as a page
-            from .app.sweep_summary import write_summary
-
+        n = len(done_runs(args.out))
+        if not args.no_summary and 0 < n <= QUICK_SUMMARY_ROWS:  # the runs so far, as a page
             print(f"summary of the runs so far: {write_summary(args.out)}", file=sys.stderr)
+        elif not args.no_summary and n:  # (reading n row files takes ~2 ms each: no wait after a Ctrl-C)
+            print(
+                f"no summary of the {n} runs so far (it would take a while); it is written when the sweep ends",
+                file=sys.stderr,
+            )
         return EXIT_INTERRUPTED
     finally:
         bar.close()
@@ -479,8 +500,6 @@ def cmd_sweep(args) -> int:
         if r.get("status") == "error":
             print(f"  run {r['run']}: {r['error']}", file=sys.stderr)
     if not args.no_summary:  # also after a rerun with nothing left to run: new thresholds, new page
-        from .app.sweep_summary import write_summary
-
         print(f"summary: {write_summary(args.out)}")
     return 0
 
@@ -598,8 +617,11 @@ def _demo(_: argparse.Namespace) -> int:
 
 EXIT_CODES = """exit status:
   0    done
-  1    a run stopped by a controller (a funnel left) or diverged; its results are written
-  2    bad input (scenario, robot, grasp, output folder, ...): one line naming the field and the fix
+  1    a run stopped by a controller (a funnel left), diverged, or unphysical (a grasp drifted open,
+       an internal wrench beyond the arms' bound); its results are written
+  2    bad input (scenario, robot, grasp, output folder, ...): one line naming the field and the fix;
+       also an environment fault (disk full, read-only or missing folder, no permission): one line
+       naming the path and the cause, earlier results left intact
   3    internal error (a bug): one line; the traceback with -v
   130  interrupted (Ctrl-C or SIGTERM); run keeps what was simulated, status "interrupted"."""
 
@@ -737,9 +759,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s = verb("sweep", cmd_sweep)
     s.add_argument("sweep", help="a sweep TOML file (docs/sweeps.md)")
-    s.add_argument("--out", required=True, metavar="DIR", help="output folder; a rerun into it resumes")
+    s.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder; a rerun into it keeps the rows whose variant is unchanged and runs the rest",
+    )
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start over in a folder that holds other files (only what coopmanip wrote there is removed)",
+    )
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
-    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, tcp://host:8786 or tls://host:8786 (trusted machines only: docs/sweeps.md)",
+    )
     s.add_argument("--keep-results", action="store_true", help="also keep each run's results.h5 in DIR/results/")
     s.add_argument(
         "--no-summary", action="store_true", help="do not write DIR/summary.html (success rates, distributions)"
@@ -771,7 +807,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--uncertainty", metavar="SWEEP.toml", help="a sweep file whose runs are the uncertainty samples")
     s.add_argument("--no-verify", action="store_true", help="do not re-run the tuned gains over the full duration")
     s.add_argument("--workers", type=int, default=2, help="local Dask worker processes (default 2)")
-    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    s.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, tcp://host:8786 or tls://host:8786 (trusted machines only: docs/sweeps.md)",
+    )
     s = verb("compare", cmd_compare)
     s.add_argument("scenario", help="built-in name or TOML path (sampled control)")
     s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)
@@ -780,7 +820,11 @@ def build_parser() -> argparse.ArgumentParser:
     s = verb("export-mjcf", cmd_export_mjcf)
     s.add_argument("scenario", help="built-in name or TOML path")
     s.add_argument("-o", "--output", required=True, metavar="FILE.xml", help="the MJCF file; meshes go to FILE_assets/")
-    s.add_argument("--overwrite", action="store_true", help="replace an existing FILE.xml and FILE_assets/")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing FILE.xml and the meshes coopmanip wrote in FILE_assets/ (your files there are kept)",
+    )
     s = verb("animate", cmd_animate)
     s.add_argument("results", help="a results.h5 written by coopmanip run")
     s.add_argument("-o", "--output", required=True, metavar="FILE", help="FILE.mp4 (H.264) or FILE.gif")
@@ -807,6 +851,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _on_sigterm(signum, frame) -> None:
     raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: a run keeps what it simulated
+
+
+def _environment_fault(e: BaseException) -> str | None:
+    """The one-line message of an environment fault (:func:`~coopmanip.io.outputs.environment_fault`)
+    anywhere in ``e``'s chain of causes, or None (a bug)."""
+    from .io.outputs import environment_fault
+
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        msg = environment_fault(cur)
+        if msg is not None:
+            return msg
+        cur = cur.__cause__ or cur.__context__
+    return None
 
 
 def _quiet_stdout() -> None:
@@ -851,6 +911,11 @@ def _main(argv: list[str] | None) -> int:
         print("coopmanip: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as e:
+        fault = _environment_fault(e)
+        if fault is not None:  # a full disk, a read-only folder, ...: not a bug
+            if args.verbose:
+                traceback.print_exc()
+            return _err(fault)
         if args.verbose:
             traceback.print_exc()
         print(

@@ -18,6 +18,7 @@ raises or returns something else) are one-line :class:`~coopmanip.errors.InputEr
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
@@ -33,7 +34,7 @@ from ..errors import InputError
 from ..models.arm import SingularConfigurationError
 from .base import AgentContext, AgentController, ControllerStop, ControlOutput, as_controller
 
-__all__ = ["ENTRY_POINT_GROUP", "LawError", "GuardedLaw", "load_factory", "build_custom"]
+__all__ = ["ENTRY_POINT_GROUP", "LawError", "GuardedLaw", "load_factory", "build_custom", "law_source_digest"]
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +87,40 @@ def _module_beside(name: str, folder: Path):
         del sys.modules[key]
         raise
     return module
+
+
+def _source_files(mod_name: str, folder: Path | None) -> list[Path]:
+    """The files module ``mod_name``'s top-level module or package is read from (beside ``folder``
+    first, as :func:`load_factory` looks), without importing it; ``[]`` when not found."""
+    top = mod_name.split(".")[0]
+    if folder is not None:
+        if (folder / f"{top}.py").is_file():
+            return [folder / f"{top}.py"]
+        if (folder / top / "__init__.py").is_file():
+            return sorted((folder / top).rglob("*.py"))
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):
+        return []
+    if spec is None or spec.origin is None or not Path(spec.origin).is_file():
+        return []
+    origin = Path(spec.origin)
+    return sorted(origin.parent.rglob("*.py")) if origin.name == "__init__.py" else [origin]
+
+
+def law_source_digest(factory: str, folder: str | Path | None = None) -> str:
+    """A hex SHA-256 of the source a user's law is built from (its module's files, or the
+    entry point's distribution and version): two runs with the same digest ran the same law."""
+    h = hashlib.sha256(factory.encode())
+    if ":" not in factory:
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name == factory:
+                h.update(f"{ep.value} {ep.dist.name if ep.dist else ''} {ep.dist.version if ep.dist else ''}".encode())
+        return h.hexdigest()
+    for path in _source_files(factory.partition(":")[0], Path(folder) if folder is not None else None):
+        h.update(str(path.name).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
 
 
 def load_factory(factory: str, folder: str | Path | None = None) -> Callable:
