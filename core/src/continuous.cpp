@@ -19,6 +19,8 @@ namespace coopmanip
 
     /// STOP_RESOLUTION: the step size (s) below which a stop at a stage is the run's.
     constexpr double kStopResolution = 1e-7;
+    /// Accepted Dormand-Prince steps one run() call takes at most (~0.5 s on four UR5).
+    constexpr long kStepsPerRun = 4000;
 
     // Dormand-Prince 5(4): SciPy's RK45 tableau (C, A, B, E; E over the seven stages).
     constexpr double C[7] = {0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0};
@@ -197,7 +199,11 @@ namespace coopmanip
         for (int i = 0; i < m.nAgents(); ++i)
           getLawState(m, d, i, d.x.data() + d.x_start[static_cast<std::size_t>(i)]);
       }
-      while (!d.ended() && d.k < n && done < n_intervals)
+      // At most kStepsPerRun accepted steps per call: a stiff stretch (millions of steps in one
+      // grid interval) still returns to the caller, who sees Ctrl-C there. Each pass starts from
+      // the state it is given, so stopping between passes changes nothing.
+      const long accepted0 = d.steps_accepted;
+      while (!d.ended() && d.k < n && done < n_intervals && d.steps_accepted - accepted0 < kStepsPerRun)
       {
         const bool on_grid = d.t == static_cast<double>(d.k) * dt;
         startChart(m, d);

@@ -543,9 +543,18 @@ namespace coopmanip
     disturbances.tau_held = VectorXd::Zero(plant.model.nv);
     checkForcing(plant, disturbances);
 
-    n_logged = 0;
-    for (long k = 0; k < s.n_steps; ++k)
-      n_logged += logged(k) ? 1 : 0;
+    // k dt < log_dense_until exactly as logged(k) evaluates it (the division only starts the search).
+    dense_end = 0;
+    if (s.log_dense_until > 0)
+    {
+      const double guess = std::ceil(s.log_dense_until / s.dt - 1e-9);
+      dense_end = std::min(s.n_steps, std::max(0L, guess < 9.2e18 ? static_cast<long>(guess) : s.n_steps));
+      while (dense_end > 0 && !(static_cast<double>(dense_end - 1) * s.dt < s.log_dense_until))
+        --dense_end;
+      while (dense_end < s.n_steps && static_cast<double>(dense_end) * s.dt < s.log_dense_until)
+        ++dense_end;
+    }
+    n_logged = loggedBetween(0, s.n_steps);
     noise_width = 0;
     for (const ArmModel & a : plant.arms)
     {
@@ -558,6 +567,20 @@ namespace coopmanip
   {
     // SimulationConfig.logged: k % log_every == 0 or k * dt < log_dense_until.
     return k % settings.log_every == 0 || static_cast<double>(k) * settings.dt < settings.log_dense_until;
+  }
+
+  long LoopModel::loggedBetween(long first, long end) const
+  {
+    // Every step before dense_end, then the multiples of log_every (SimulationConfig.logged_rows).
+    first = std::max(0L, first);
+    end = std::min(settings.n_steps, end);
+    if (end <= first)
+      return 0;
+    const long e = settings.log_every;
+    const auto multiples = [e](long a, long b) { return (b + e - 1) / e - (a + e - 1) / e; };  // in [a, b)
+    const long dense = std::max(0L, std::min(end, dense_end) - first);
+    const long from = std::max(first, dense_end);
+    return dense + (end > from ? multiples(from, end) : 0);
   }
 
   namespace
@@ -704,10 +727,8 @@ namespace coopmanip
   long reserveLogs(const LoopModel & m, LoopData & d, long n_steps)
   {
     // Rows the next n_steps steps may log, and the tail a stop appends.
-    long need = d.logs.rows + static_cast<long>(d.tail.size());
-    const long end = std::min(m.settings.n_steps, d.k + std::max(0L, n_steps));
-    for (long k = d.k; k < end; ++k)
-      need += m.logged(k) ? 1 : 0;
+    const long need = d.logs.rows + static_cast<long>(d.tail.size())
+                      + m.loggedBetween(d.k, d.k + std::max(0L, std::min(n_steps, m.settings.n_steps)));
     const long total = m.n_logged + static_cast<long>(d.tail.size());
     const long have = static_cast<long>(d.logs.time.size());
     if (need <= have)

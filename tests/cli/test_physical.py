@@ -118,7 +118,12 @@ def test_the_budget_counts_rows_times_bytes_and_refuses_beyond_the_step_cap(plan
     # planar WidowX (nq = nv = 3): q, dq, tau_cmd, tau, its wrench and the internals' bound
     per_arm = 3 + 3 * 3 + 6 + budget.INTERNALS_PER_JOINT * 3 + budget.INTERNALS_BASE
     assert b.row_bytes == 8 * (28 + 12 + 2 * per_arm)
-    assert b.bytes == b.rows * b.row_bytes * budget.PEAK_COPIES
+    # the compiled sampled loop also holds the desired trajectory at each control instant (t = 0 included)
+    table = (round(cfg.duration / cfg.control_period) + 1) * budget.TRAJECTORY_SAMPLE_BYTES
+    assert b.table_bytes == (table if cfg.implementation == "compiled" else 0)
+    assert b.bytes == b.rows * b.row_bytes * budget.PEAK_COPIES + b.table_bytes
+    py = budget.run_budget(dataclasses.replace(cfg, implementation="python"), planar.plant)
+    assert py.table_bytes == 0 and py.bytes == b.rows * b.row_bytes * budget.PEAK_COPIES
     long = dataclasses.replace(cfg, duration=86400.0, dt=1e-3 / 2)  # 1.7e8 steps
     with pytest.raises(InputError, match=r"1\.73e\+08 steps, more than the 1e\+08"):
         budget.check_budget(long, planar.plant)
@@ -134,7 +139,8 @@ def test_a_slow_control_rate_on_a_fine_step_counts_its_tail(planar):
 
 def test_a_run_whose_logs_exceed_the_free_memory_is_refused_with_the_estimate(planar, monkeypatch):
     monkeypatch.setattr(budget, "available_memory", lambda: 10 * 2**20)  # 10 MiB free
-    cfg = dataclasses.replace(planar.config, duration=100.0)  # 1e5 rows of 2080 bytes, 3 copies
+    # 1e5 rows of 2080 bytes, 3 copies (the Python loop: no trajectory table)
+    cfg = dataclasses.replace(planar.config, duration=100.0, implementation="python")
     with pytest.raises(InputError) as e:
         budget.check_budget(cfg, planar.plant)
     msg = str(e.value)

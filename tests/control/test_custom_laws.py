@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -166,6 +167,20 @@ def test_a_law_file_beside_the_scenario_runs_and_logs_its_internals(law_dir, tmp
     assert m["implementation"] == "python" and m["controller"] == "custom"
     assert m["implementation_reason"] == "no compiled twin for the user's law my_law:make"
     assert "implementation  " in p.stdout and "the user's law my_law:make" in p.stdout
+
+
+def test_the_shipped_example_law_runs_from_anywhere(tmp_path):
+    """examples/custom-law (docs/extending.md's route 1), as a user copies it: the law file beside
+    its scenario, run from another folder. Its internal is the damping torque it added."""
+    example = Path(__file__).resolve().parents[2] / "examples" / "custom-law"
+    p = cli("run", example / "hold.toml", "--out", tmp_path / "out", "--no-figures", "--duration", "0.1", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    with h5py.File(tmp_path / "out" / "results.h5") as f:
+        g = f["agents/1"]
+        dq, d = g["dq"][()], g["controller/damping"][()]
+        np.testing.assert_allclose(d[1:], -0.05 * dq[1:], rtol=0, atol=1e-15)  # params.damping = 0.05
+        assert g.attrs["controller_factory"] == "damped_hold:make"
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["status"] == "completed"
 
 
 def test_each_agent_gets_its_own_context(law_dir):

@@ -495,3 +495,58 @@ def test_continuous_analytic_trajectory_equals_sample():
         want, got = traj.sample(t), tab.sample(t)
         for k in ("p", "R", "quat", "eta", "v", "a"):
             np.testing.assert_allclose(got[k], getattr(want, k), rtol=0, atol=1e-14, err_msg=k)
+
+
+def _run_loop_in_calls(rs, cfg, n_per_call: int):
+    """The compiled loop run to its end in calls of ``n_per_call`` grid steps; the calls it took,
+    the grid step after the first call, and its logged object positions."""
+    loop, noise, _ = compiled.build_loop(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.distribution)
+    calls, first_k = 0, None
+    while not loop.ended:
+        n = max(1, min(n_per_call, cfg.n_steps - loop.k))
+        noise.provide(loop, loop.k, n)
+        loop.run(n)
+        calls += 1
+        first_k = loop.k if first_k is None else first_k
+    logs = loop.logs()
+    return calls, first_k, np.hstack([logs["time"][:, None], logs["position"], logs["agents"][0]["tau_cmd"]])
+
+
+def test_continuous_run_returns_within_its_step_cap():
+    """In continuous time one ``run(n)`` call takes at most kStepsPerRun = 4000 accepted
+    Dormand-Prince steps, however many grid steps it is asked for (a stiff stretch returns to
+    Python, where Ctrl-C is seen), and stopping between steps changes nothing: the rows equal
+    those of calls of one grid step, bit for bit. paper-sim-ppc with rtol 1e-11, atol 1e-13
+    takes 2236 steps over 0.6 s (635 with its own 1e-6, 1e-8), about 7000 over 2 s, so a single
+    call for all 2 s must stop early."""
+    rs = build_run(*load_scenario("paper-sim-ppc"))
+    cfg = dataclasses.replace(rs.config, duration=2.0, implementation="compiled", rtol=1e-11, atol=1e-13)
+    calls, first_k, whole = _run_loop_in_calls(rs, cfg, cfg.n_steps)
+    assert calls > 1 and first_k < cfg.n_steps, (calls, first_k)
+    rs = build_run(*load_scenario("paper-sim-ppc"))
+    _, _, stepped = _run_loop_in_calls(rs, cfg, 1)
+    np.testing.assert_array_equal(whole, stepped)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_logged_rows_closed_form_matches_python(seed):
+    """The C++ loop counts its logged rows in closed form (LoopModel::loggedBetween, no loop over
+    up to 1e8 steps); it must equal SimulationConfig.logged_rows and the brute-force count of
+    SimulationConfig.logged over random grids (log_every, dt, log_dense_until, duration), the
+    dense boundary included when log_dense_until is an exact multiple of dt."""
+    rng = np.random.default_rng(seed)
+    rs = build_run(*load_scenario("paper-exp-adaptive"))
+    for _ in range(6):
+        dt = float(rng.choice([1 / 1200, 1 / 2400, 1 / 6000]))  # whole steps of its 120 Hz control
+        dense = float(rng.choice([0.0, 0.01, 0.0173, 7 * dt, rng.uniform(0, 0.05)]))
+        cfg = dataclasses.replace(
+            rs.config,
+            dt=dt,
+            duration=float(rng.uniform(0.02, 0.08)),
+            log_every=int(rng.integers(1, 40)),
+            log_dense_until=dense,
+            implementation="compiled",
+        )
+        brute = sum(cfg.logged(k) for k in range(cfg.n_steps))
+        loop, _, _ = compiled.build_loop(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.distribution)
+        assert loop.model.n_logged == cfg.logged_rows() == brute, (cfg.dt, cfg.log_every, dense, cfg.duration)

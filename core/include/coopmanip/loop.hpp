@@ -104,7 +104,8 @@ namespace coopmanip
     LoopSettings settings;
 
     // Derived.
-    long n_logged;                       ///< rows of the logs (SimulationConfig.logged)
+    long n_logged;                       ///< rows of the logs (SimulationConfig.logged_rows)
+    long dense_end;                      ///< the first step k with k dt >= log_dense_until
     std::vector<int> noise_offset;       ///< agent i's q noise at columns [off, off+nq), dq after
     int noise_width;                     ///< sum of nq + nv
 
@@ -114,6 +115,8 @@ namespace coopmanip
 
     int nAgents() const { return plant.nAgents(); }
     bool logged(long k) const;
+    /// The logged steps among [first, end), counted in closed form (no loop over the steps).
+    long loggedBetween(long first, long end) const;
   };
 
   /// One reported event (Python: coopmanip.io.results.Event).

@@ -202,13 +202,28 @@ def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
-    except OSError as e:
-        if e.filename is None or os.fspath(e.filename) == os.fspath(tmp):  # a write's error names no file
-            raise named_os_error(e, path) from None
+    except Exception as e:
+        # A write's error names no file (or the temporary one); a writer may also fail while
+        # cleaning up after it (matplotlib's PDF writer: AttributeError with the OSError as context).
+        os_err = _write_error(e)
+        if os_err is not None and (os_err.filename is None or os.fspath(os_err.filename) == os.fspath(tmp)):
+            raise named_os_error(os_err, path) from None
         raise
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _write_error(e: BaseException) -> OSError | None:
+    """The first :class:`OSError` in ``e``'s chain of causes (``e`` included), or None."""
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, OSError):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
 
 
 # --- where things go ---------------------------------------------------------------------
