@@ -700,36 +700,8 @@ _OVERWRITE_HELP = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="coopmanip",
-        description="Decentralized cooperative manipulation (Verginis et al.)",
-        epilog=EXIT_CODES + "\n\n`coopmanip VERB --help` shows each verb's options and an example.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--version", action="version", version=f"coopmanip {__version__}")
-    p.add_argument("-v", "--verbose", action="store_true", help="log progress details; tracebacks of internal errors")
-    # -v is accepted after the verb too (SUPPRESS: the verb's parser must not reset the main one's value).
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
-    sub = p.add_subparsers(dest="command", required=True, metavar="VERB")
-
-    def verb(name: str, func, exit_codes: bool = False) -> argparse.ArgumentParser:
-        desc, examples = VERBS[name]
-        epilog = "example:\n" + "\n".join(f"  {e}" for e in examples)
-        if exit_codes:
-            epilog += "\n\n" + EXIT_CODES
-        s = sub.add_parser(
-            name,
-            parents=[common],
-            help=desc,
-            description=desc[0].upper() + desc[1:] + ".",
-            epilog=epilog,
-            formatter_class=argparse.RawDescriptionHelpFormatter,
-        )
-        s.set_defaults(func=func)
-        return s
-
+def _add_run_verbs(verb) -> None:
+    """list, laws, show, check, run, reproduce, plot."""
     verb("list", cmd_list)
     s = verb("laws", cmd_laws)
     s.add_argument("kind", nargs="?", help="one law (controller.kind); all when left out")
@@ -757,6 +729,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--out", metavar="DIR", help="folder (default: figures/ beside the file); only the figures it drew are replaced"
     )
+
+
+def _add_study_verbs(verb) -> None:
+    """sweep and tune (Dask)."""
     s = verb("sweep", cmd_sweep)
     s.add_argument("sweep", help="a sweep TOML file (docs/sweeps.md)")
     s.add_argument(
@@ -812,6 +788,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="an existing Dask scheduler, tcp://host:8786 or tls://host:8786 (trusted machines only: docs/sweeps.md)",
     )
+
+
+def _add_scene_verbs(verb) -> None:
+    """compare (both engines), export-mjcf and animate (MuJoCo)."""
     s = verb("compare", cmd_compare)
     s.add_argument("scenario", help="built-in name or TOML path (sampled control)")
     s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)
@@ -843,6 +823,41 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--azimuth", type=float, metavar="DEG", help="camera azimuth (deg), overrides the preset")
     s.add_argument("--elevation", type=float, metavar="DEG", help="camera elevation (deg), overrides the preset")
     s.add_argument("--distance", type=float, metavar="M", help="camera distance (m; default 1.5 x the scene's extent)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="coopmanip",
+        description="Decentralized cooperative manipulation (Verginis et al.)",
+        epilog=EXIT_CODES + "\n\n`coopmanip VERB --help` shows each verb's options and an example.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"coopmanip {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress details; tracebacks of internal errors")
+    # -v is accepted after the verb too (SUPPRESS: the verb's parser must not reset the main one's value).
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    sub = p.add_subparsers(dest="command", required=True, metavar="VERB")
+
+    def verb(name: str, func, exit_codes: bool = False) -> argparse.ArgumentParser:
+        desc, examples = VERBS[name]
+        epilog = "example:\n" + "\n".join(f"  {e}" for e in examples)
+        if exit_codes:
+            epilog += "\n\n" + EXIT_CODES
+        s = sub.add_parser(
+            name,
+            parents=[common],
+            help=desc,
+            description=desc[0].upper() + desc[1:] + ".",
+            epilog=epilog,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        s.set_defaults(func=func)
+        return s
+
+    _add_run_verbs(verb)
+    _add_study_verbs(verb)
+    _add_scene_verbs(verb)
     s = verb("clean", cmd_clean)
     s.add_argument("folder", metavar="DIR", help="the --out folder of the killed run")
     verb("demo", _demo)

@@ -78,6 +78,51 @@ def steady_window(r: SimulationResult) -> tuple[tuple[float, float] | None, str 
     return (t0, planned), None
 
 
+def _torque_and_funnel_metrics(r: SimulationResult, m: dict) -> dict:
+    """The torque ratios, peaks and saturated share, and the funnel ratios over every control call
+    (``m``'s logged-sample funnel ratios raised to them); the keys updated."""
+    m = dict(m)
+    ratios, urdf_ratios, peaks, sat, n = [], [], [], 0, 0
+    every_call = all("control_calls" in a.attrs for a in r.agents)
+    for a in r.agents:
+        lim = np.asarray(a.attrs["torque_limit"], float)
+        ulim = np.asarray(a.attrs["urdf_effort_limit"], float)
+        if every_call:
+            # Over every control call (ControlStats), not only the logged samples.
+            tc = np.asarray(a.attrs["control_tau_cmd_peak"], float)
+            sat += int(a.attrs["control_saturated"])
+            n += int(a.attrs["control_calls"]) * tc.size
+        else:  # results written before the statistics existed
+            tc = np.abs(a.tau_cmd)
+            sat += int(np.sum(tc > lim * (1 + 1e-12)))
+            n += tc.size
+        ratios.append(float(np.max(tc / lim)) if tc.size else 0.0)
+        urdf_ratios.append(float(np.max(tc / ulim)) if tc.size else 0.0)
+        peaks.append(float(np.max(tc)) if tc.size else 0.0)
+    if every_call:
+        for key, attr in (
+            ("funnel_ratio_max", "control_funnel_ratio_max"),
+            ("velocity_funnel_ratio_max", "control_velocity_funnel_ratio_max"),
+        ):
+            vals = [float(a.attrs[attr]) for a in r.agents if np.isfinite(a.attrs[attr])]
+            if vals:
+                m[key] = max(vals)
+    # The call that stopped the run is not in the statistics; its ratio is the stop event's
+    # (a run that left a funnel must not read as kept: max |e|/rho >= 1).
+    for e in r.events:
+        ratio = _STOP_RATIO.get(e.quantity.split("[")[0]) if e.kind == "controller_stop" else None
+        if ratio is not None and e.value is not None and np.isfinite(e.value):
+            m[ratio] = max(m[ratio], float(e.value)) if m[ratio] is not None else float(e.value)
+    m["torque_ratio_max"] = max(ratios)
+    m["torque_ratio_urdf_max"] = max(urdf_ratios)
+    m["torque_peak_Nm"] = peaks
+    m["saturated_fraction"] = sat / n if n else 0.0
+    # PPC with on_funnel_exit = "clip": control calls that clipped a ratio xi (the printed law would have stopped)
+    m["clipped_calls"] = sum(int(a.attrs.get("control_clipped_calls", 0)) for a in r.agents)
+    m["metrics_over"] = "every control call" if every_call else "logged samples"
+    return m
+
+
 def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict:
     """Metrics of one run. Errors [m, rad] are taken against the logged desired trajectory;
     the "steady" errors are the maxima over the steady window (:func:`steady_window`),
@@ -119,44 +164,7 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
     m["steady_reason"] = reason
     m["funnel_ratio_max"] = _funnel_ratio(r, "e_s", "rho_s")
     m["velocity_funnel_ratio_max"] = _funnel_ratio(r, "e_v", "rho_v")
-    ratios, urdf_ratios, peaks, sat, n = [], [], [], 0, 0
-    every_call = all("control_calls" in a.attrs for a in r.agents)
-    for a in r.agents:
-        lim = np.asarray(a.attrs["torque_limit"], float)
-        ulim = np.asarray(a.attrs["urdf_effort_limit"], float)
-        if every_call:
-            # Over every control call (ControlStats), not only the logged samples.
-            tc = np.asarray(a.attrs["control_tau_cmd_peak"], float)
-            sat += int(a.attrs["control_saturated"])
-            n += int(a.attrs["control_calls"]) * tc.size
-        else:  # results written before the statistics existed
-            tc = np.abs(a.tau_cmd)
-            sat += int(np.sum(tc > lim * (1 + 1e-12)))
-            n += tc.size
-        ratios.append(float(np.max(tc / lim)) if tc.size else 0.0)
-        urdf_ratios.append(float(np.max(tc / ulim)) if tc.size else 0.0)
-        peaks.append(float(np.max(tc)) if tc.size else 0.0)
-    if every_call:
-        for key, attr in (
-            ("funnel_ratio_max", "control_funnel_ratio_max"),
-            ("velocity_funnel_ratio_max", "control_velocity_funnel_ratio_max"),
-        ):
-            vals = [float(a.attrs[attr]) for a in r.agents if np.isfinite(a.attrs[attr])]
-            if vals:
-                m[key] = max(vals)
-    # The call that stopped the run is not in the statistics; its ratio is the stop event's
-    # (a run that left a funnel must not read as kept: max |e|/rho >= 1).
-    for e in r.events:
-        ratio = _STOP_RATIO.get(e.quantity.split("[")[0]) if e.kind == "controller_stop" else None
-        if ratio is not None and e.value is not None and np.isfinite(e.value):
-            m[ratio] = max(m[ratio], float(e.value)) if m[ratio] is not None else float(e.value)
-    m["torque_ratio_max"] = max(ratios)
-    m["torque_ratio_urdf_max"] = max(urdf_ratios)
-    m["torque_peak_Nm"] = peaks
-    m["saturated_fraction"] = sat / n if n else 0.0
-    # PPC with on_funnel_exit = "clip": control calls that clipped a ratio xi (the printed law would have stopped)
-    m["clipped_calls"] = sum(int(a.attrs.get("control_clipped_calls", 0)) for a in r.agents)
-    m["metrics_over"] = "every control call" if every_call else "logged samples"
+    m |= _torque_and_funnel_metrics(r, m)
     m["internal_wrench_rms"] = float(np.sqrt(np.mean(np.sum(r.internal_wrench**2, axis=1))))
     m["constraint_residual_max"] = float(np.max(r.constraint_residual))
     return m

@@ -93,18 +93,12 @@ def _frames(result: SimulationResult, max_frames: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, max_frames)).astype(int))
 
 
-def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> list[dict]:
-    _meshcat()
-    import meshcat.animation as ma
+def _arm_commands(plant: PlantModel, root, cmds: list[dict]) -> list[tuple[str, int, int, np.ndarray]]:
+    """Append every arm's visual shapes to ``cmds`` (each URDF mesh carried once, cloned for the
+    other arms); returns the moving ones: ``(path, arm, joint id, placement in the joint)``."""
     import meshcat.geometry as g
-    from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
-    from meshcat.path import Path as McPath
+    from meshcat.commands import SetObject, SetTransform
 
-    root = McPath(("coopmanip",))
-    cmds: list[dict] = []
-    ks = _frames(result, max_frames)
-    anim = ma.Animation(default_framerate=1)  # key times are simulated seconds
-    t0 = float(result.time[ks[0]])
     moving: list[tuple[str, int, int, np.ndarray]] = []  # (path, arm, joint id, placement)
     first: dict[tuple, str] = {}  # a mesh (its arrays and colour) -> the path that carries it
     for i, arm in enumerate(plant.arms):
@@ -130,6 +124,22 @@ def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> l
                 cmds.append(SetTransform(M, path).lower())
             else:
                 moving.append(("/".join(path.entries), i, arm.model.getJointId(s.joint), M))
+    return moving
+
+
+def _commands(plant: PlantModel, result: SimulationResult, max_frames: int) -> list[dict]:
+    _meshcat()
+    import meshcat.animation as ma
+    import meshcat.geometry as g
+    from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
+    from meshcat.path import Path as McPath
+
+    root = McPath(("coopmanip",))
+    cmds: list[dict] = []
+    ks = _frames(result, max_frames)
+    anim = ma.Animation(default_framerate=1)  # key times are simulated seconds
+    t0 = float(result.time[ks[0]])
+    moving = _arm_commands(plant, root, cmds)
     size = plant.obj.size
     half = 0.5 * np.asarray(size, dtype=float) if size is not None else None
     obj_geom = g.Box(list(2 * half)) if half is not None else g.Sphere(0.02)
