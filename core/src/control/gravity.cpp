@@ -46,15 +46,7 @@ namespace coopmanip
       d.g_O = objectGravity(ctx.theta_O, o.X_WO.rotation(), ctx.gravity_W);
       d.tmp6.noalias() = o.J_M * d.g_O;
       taskVec(P, d.tmp6, d.out.u);
-      if (o.has_internal)
-      {
-        taskVec(P, o.internal, d.tmp_k);
-        d.out.u += d.tmp_k;
-      }
-      d.tau = gravityTorque(ctx.arm, o.arm_data, o.q);
-      P.rowsOf(o.J, d.Jt);
-      d.tmp_tau.noalias() = d.Jt.transpose() * d.out.u;
-      d.tau += d.tmp_tau;
+      gravityPlusTaskTorque(ctx, o, d);
       return true;
     }
   } // namespace control

@@ -68,15 +68,7 @@ namespace coopmanip
       d.tmp6.noalias() = o.J_M * d.g_O;
       d.w += d.tmp6;
       taskVec(P, d.w, d.out.u);
-      if (o.has_internal)
-      {
-        taskVec(P, o.internal, d.tmp_k);
-        d.out.u += d.tmp_k;
-      }
-      d.tau = gravityTorque(ctx.arm, o.arm_data, o.q);
-      P.rowsOf(o.J, d.Jt);
-      d.tmp_tau.noalias() = d.Jt.transpose() * d.out.u;
-      d.tau += d.tmp_tau;
+      gravityPlusTaskTorque(ctx, o, d);
       return true;
     }
   } // namespace control

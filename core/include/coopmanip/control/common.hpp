@@ -270,6 +270,25 @@ namespace coopmanip
           o(i, j) = A(task.rows[static_cast<std::size_t>(i)], task.rows[static_cast<std::size_t>(j)]);
     }
 
+    /// ``u += P internal`` (the agent's prescribed internal wrench, when given), then
+    /// ``tau = g_i(q) + J^T u``: what gravity compensation and the impedance law send to the
+    /// joints (Python: gravity.py, impedance.py). Uses the law data's ``out.u``, ``tmp_k``,
+    /// ``Jt``, ``tmp_tau`` and writes ``tau``.
+    template<typename LawData>
+    inline void gravityPlusTaskTorque(const AgentContext & ctx, AgentObservation & o, LawData & d)
+    {
+      const TaskSpace & P = ctx.arm.task;
+      if (o.has_internal)
+      {
+        taskVec(P, o.internal, d.tmp_k);
+        d.out.u += d.tmp_k;
+      }
+      d.tau = gravityTorque(ctx.arm, o.arm_data, o.q);
+      P.rowsOf(o.J, d.Jt);
+      d.tmp_tau.noalias() = d.Jt.transpose() * d.out.u;
+      d.tau += d.tmp_tau;
+    }
+
     /// Names of the task coordinates (TaskSpace.coordinate_names).
     const char * coordinateName(const TaskSpace & task, int k);
 
