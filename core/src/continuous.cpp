@@ -19,8 +19,9 @@ namespace coopmanip
 
     /// STOP_RESOLUTION: the step size (s) below which a stop at a stage is the run's.
     constexpr double kStopResolution = 1e-7;
-    /// Accepted Dormand-Prince steps one run() call takes at most (~0.5 s on four UR5).
-    constexpr long kStepsPerRun = 4000;
+    /// Accepted Dormand-Prince steps one run() call takes at most (0.25 s on four UR5 with the
+    /// PPC: 254 us a step; the caller sees Ctrl-C between calls).
+    constexpr long kStepsPerRun = 1000;
 
     // Dormand-Prince 5(4): SciPy's RK45 tableau (C, A, B, E; E over the seven stages).
     constexpr double C[7] = {0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0};

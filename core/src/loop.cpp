@@ -417,42 +417,47 @@ namespace coopmanip
       }
     }
 
-    /// Recorder.keep: the unlogged step at t into the ring (copies into preallocated entries).
+    /// Recorder.keep: the unlogged step at t into the ring (copies into preallocated rows).
     void keepTail(LoopData & d, double t)
     {
-      if (d.tail.empty())
+      LoopTail & T = d.tail;
+      if (T.capacity() == 0)
         return;
-      LoopTailEntry & e = d.tail[d.tail_next];
-      e.t = t;
-      e.q = d.q;
-      e.v = d.v;
-      e.wrench_E = d.plant_data.acc.wrench_E;
+      const Eigen::Index r = static_cast<Eigen::Index>(T.next);
+      T.t[r] = t;
+      T.q.row(r) = d.q.transpose();
+      T.v.row(r) = d.v.transpose();
+      const WrenchStack & w = d.plant_data.acc.wrench_E;
+      for (Eigen::Index i = 0; i < w.rows(); ++i)
+        T.wrench_E.row(r).segment<6>(6 * i) = w.row(i);
       for (std::size_t i = 0; i < d.agents.size(); ++i)
       {
         const LoopAgent & a = *d.agents[i];
-        e.tau_cmd[i] = a.tau_cmd;
-        e.tau[i] = a.tau;
-        e.internals[i] = a.internals;
-        e.has_internals[i] = a.has_internals;
+        T.tau_cmd.row(r).segment(T.col_nv[i], a.tau_cmd.size()) = a.tau_cmd.transpose();
+        T.tau.row(r).segment(T.col_nv[i], a.tau.size()) = a.tau.transpose();
+        T.internals.row(r).segment(T.col_w[i], a.internals.size()) = a.internals.transpose();
+        T.has_internals(r, static_cast<Eigen::Index>(i)) = a.has_internals;
       }
-      d.tail_next = (d.tail_next + 1) % d.tail.size();
-      d.tail_count = std::min(d.tail_count + 1, d.tail.size());
+      T.next = (T.next + 1) % T.capacity();
+      T.count = std::min(T.count + 1, T.capacity());
     }
 
-    void swapIn(LoopData & d, LoopTailEntry & e)
+    /// Row r of the ring into the loop's state (what record() reads).
+    void loadTail(LoopData & d, Eigen::Index r)
     {
-      d.q.swap(e.q);
-      d.v.swap(e.v);
-      d.plant_data.acc.wrench_E.swap(e.wrench_E);
+      const LoopTail & T = d.tail;
+      d.q = T.q.row(r).transpose();
+      d.v = T.v.row(r).transpose();
+      WrenchStack & w = d.plant_data.acc.wrench_E;
+      for (Eigen::Index i = 0; i < w.rows(); ++i)
+        w.row(i) = T.wrench_E.row(r).segment<6>(6 * i);
       for (std::size_t i = 0; i < d.agents.size(); ++i)
       {
         LoopAgent & a = *d.agents[i];
-        a.tau_cmd.swap(e.tau_cmd[i]);
-        a.tau.swap(e.tau[i]);
-        a.internals.swap(e.internals[i]);
-        const bool h = a.has_internals;
-        a.has_internals = e.has_internals[i];
-        e.has_internals[i] = h;
+        a.tau_cmd = T.tau_cmd.row(r).segment(T.col_nv[i], a.tau_cmd.size()).transpose();
+        a.tau = T.tau.row(r).segment(T.col_nv[i], a.tau.size()).transpose();
+        a.internals = T.internals.row(r).segment(T.col_w[i], a.internals.size()).transpose();
+        a.has_internals = T.has_internals(r, static_cast<Eigen::Index>(i));
       }
     }
 
@@ -463,15 +468,40 @@ namespace coopmanip
       if (d.tail_logged)
         return;
       d.tail_logged = true;
-      const std::size_t cap = d.tail.size();
-      for (std::size_t j = 0; j < d.tail_count; ++j)
+      LoopTail & T = d.tail;
+      if (T.count == 0)
+        return;
+      // The state as it is now goes to the ring's free row (or a copy when full), is restored after.
+      const std::size_t cap = T.capacity();
+      const VectorXd q = d.q, v = d.v;  // (a stop: allocating here is fine)
+      const WrenchStack w = d.plant_data.acc.wrench_E;
+      std::vector<VectorXd> tau_cmd, tau, internals;
+      std::vector<bool> has;
+      for (const auto & a : d.agents)
       {
-        LoopTailEntry & e = d.tail[(d.tail_next + cap - d.tail_count + j) % cap];
-        swapIn(d, e);
-        record(m, d, e.t);
-        swapIn(d, e);  // and back
+        tau_cmd.push_back(a->tau_cmd);
+        tau.push_back(a->tau);
+        internals.push_back(a->internals);
+        has.push_back(a->has_internals);
       }
-      d.tail_count = 0;
+      for (std::size_t j = 0; j < T.count; ++j)
+      {
+        const Eigen::Index r = static_cast<Eigen::Index>((T.next + cap - T.count + j) % cap);
+        loadTail(d, r);
+        record(m, d, T.t[r]);
+      }
+      d.q = q;
+      d.v = v;
+      d.plant_data.acc.wrench_E = w;
+      for (std::size_t i = 0; i < d.agents.size(); ++i)
+      {
+        LoopAgent & a = *d.agents[i];
+        a.tau_cmd = tau_cmd[i];
+        a.tau = tau[i];
+        a.internals = internals[i];
+        a.has_internals = has[i];
+      }
+      T.count = 0;
     }
   } // namespace detail
 
@@ -616,23 +646,27 @@ namespace coopmanip
     /// The ring of the last kTailPeriods control periods' unlogged steps (Recorder.keep).
     void newTail(const LoopModel & m, LoopData & d, std::size_t capacity)
     {
+      // Uninitialized blocks (every row is written before it is read): the pages are only
+      // touched as the ring fills, so even a long tail costs nothing up front.
       const PlantModel & p = m.plant;
-      const int N = p.nAgents();
-      d.tail.resize(capacity);
-      for (LoopTailEntry & e : d.tail)
+      const Eigen::Index n = static_cast<Eigen::Index>(capacity), N = p.nAgents();
+      LoopTail & T = d.tail;
+      Eigen::Index nv = 0, w = 0;
+      for (std::size_t i = 0; i < d.agents.size(); ++i)
       {
-        e.q = VectorXd::Zero(p.model.nq);
-        e.v = VectorXd::Zero(p.model.nv);
-        e.wrench_E = WrenchStack::Zero(N, 6);
-        for (int i = 0; i < N; ++i)
-        {
-          const std::size_t ii = static_cast<std::size_t>(i);
-          e.tau_cmd.push_back(VectorXd::Zero(p.arms[ii].nv()));
-          e.tau.push_back(VectorXd::Zero(p.arms[ii].nv()));
-          e.internals.push_back(VectorXd::Zero(d.agents[ii]->internals.size()));
-        }
-        e.has_internals.assign(static_cast<std::size_t>(N), false);
+        T.col_nv.push_back(nv);
+        T.col_w.push_back(w);
+        nv += p.arms[i].nv();
+        w += d.agents[i]->internals.size();
       }
+      T.t.resize(n);
+      T.q.resize(n, p.model.nq);
+      T.v.resize(n, p.model.nv);
+      T.wrench_E.resize(n, 6 * N);
+      T.tau_cmd.resize(n, nv);
+      T.tau.resize(n, nv);
+      T.internals.resize(n, w);
+      T.has_internals.resize(n, N);
     }
 
     /// The laws' continuous states (their layout in d.x) and the Dormand-Prince scratch.
@@ -718,7 +752,10 @@ namespace coopmanip
     logs.internals_logged.assign(static_cast<std::size_t>(N), false);
     u0 = VectorXd::Zero(6 * N);
     events.reserve(16);
-    newTail(m, *this, m.settings.continuous ? 0 : static_cast<std::size_t>(kTailPeriods) * m.settings.control_every);
+    newTail(m, *this,
+            m.settings.continuous ? 0
+                                  : static_cast<std::size_t>(std::min(
+                                      m.settings.n_steps, static_cast<long>(kTailPeriods) * m.settings.control_every)));
     newContinuous(m, *this);
     noise = RowMatrixXd::Zero(0, m.noise_width);
     reserveLogs(m, *this, 0);
@@ -727,9 +764,9 @@ namespace coopmanip
   long reserveLogs(const LoopModel & m, LoopData & d, long n_steps)
   {
     // Rows the next n_steps steps may log, and the tail a stop appends.
-    const long need = d.logs.rows + static_cast<long>(d.tail.size())
+    const long need = d.logs.rows + static_cast<long>(d.tail.capacity())
                       + m.loggedBetween(d.k, d.k + std::max(0L, std::min(n_steps, m.settings.n_steps)));
-    const long total = m.n_logged + static_cast<long>(d.tail.size());
+    const long total = m.n_logged + static_cast<long>(d.tail.capacity());
     const long have = static_cast<long>(d.logs.time.size());
     if (need <= have)
       return have;

@@ -513,7 +513,7 @@ def _run_loop_in_calls(rs, cfg, n_per_call: int):
 
 
 def test_continuous_run_returns_within_its_step_cap():
-    """In continuous time one ``run(n)`` call takes at most kStepsPerRun = 4000 accepted
+    """In continuous time one ``run(n)`` call takes at most kStepsPerRun = 1000 accepted
     Dormand-Prince steps, however many grid steps it is asked for (a stiff stretch returns to
     Python, where Ctrl-C is seen), and stopping between steps changes nothing: the rows equal
     those of calls of one grid step, bit for bit. paper-sim-ppc with rtol 1e-11, atol 1e-13
@@ -550,3 +550,55 @@ def test_logged_rows_closed_form_matches_python(seed):
         brute = sum(cfg.logged(k) for k in range(cfg.n_steps))
         loop, _, _ = compiled.build_loop(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.distribution)
         assert loop.model.n_logged == cfg.logged_rows() == brute, (cfg.dt, cfg.log_every, dense, cfg.duration)
+
+
+TAIL_CHILD = r"""
+import ctypes, dataclasses
+from coopmanip.app.build import build_run
+from coopmanip.app.scenario import load_scenario
+from coopmanip.sim.compiled import build_loop
+lib = ctypes.CDLL(None)
+lib.alloc_count_stop.restype = ctypes.c_long
+rs = build_run(*load_scenario("paper-exp-adaptive"))
+out = []
+for rate in (120.0, 0.25):  # a tail of 50 steps of 1/120 s, then of 50 control periods of 4 s
+    dt = 1.0 / 1200.0
+    cfg = dataclasses.replace(rs.config, dt=dt, control_rate=rate, duration=400.0, log_every=100000,
+                              implementation="compiled")
+    loop, noise, _ = build_loop(rs.plant, rs.controllers, rs.q0, rs.v0, cfg, rs.disturbances, rs.distribution)
+    LoopData = type(loop.data)
+    LoopData(loop.model, rs.q0, rs.v0)  # warm up (first-call caches)
+    lib.alloc_count_start()
+    data = LoopData(loop.model, rs.q0, rs.v0)  # the C++ run state: logs, tail, agents' data
+    out.append((cfg.tail_steps(), lib.alloc_count_stop()))
+print("TAIL_ALLOCS", out)
+"""
+
+
+def test_the_stop_tail_costs_no_allocation_per_step(tmp_path):
+    """The C++ loop keeps the steps of the last 50 control periods for a stop (issue 23: a slow
+    control rate on a fine step makes millions). They live in a few flat blocks: building a loop
+    whose run state has a tail 480 times longer (50 x 4 s at 1200 Hz: 240000 steps) makes the same
+    number of heap allocations, so construction stays short and cannot hide from Ctrl-C."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from test_core_alloc import SHIM
+
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler for the malloc-counting shim")
+    src = tmp_path / "count.c"
+    src.write_text(SHIM)
+    so = tmp_path / "libcount.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O1", "-o", str(so), str(src)], check=True)
+    env = dict(os.environ, LD_PRELOAD=str(so))
+    r = subprocess.run([sys.executable, "-c", TAIL_CHILD], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (short, n_short), (long, n_long) = eval(
+        next(ln for ln in r.stdout.splitlines() if ln.startswith("TAIL_ALLOCS"))[12:]
+    )
+    assert (short, long) == (50 * 10, 50 * 4800)
+    assert n_short > 0  # (the shim counts: the state allocates its blocks)
+    assert n_long == n_short, (n_short, n_long)

@@ -171,15 +171,19 @@ namespace coopmanip
     std::vector<bool> internals_logged;
   };
 
-  /// One unlogged step kept for the tail (Recorder.keep): the state at `t` and what the
-  /// recorder would log there.
-  struct LoopTailEntry
+  /// The unlogged steps kept for a stop (Recorder.keep), a ring of `capacity()` rows in flat
+  /// storage: a few large blocks allocated at once (no per-step allocation, and no per-entry
+  /// allocation however long the ring), each row what the recorder would log at its `t`.
+  struct LoopTail
   {
-    double t = 0.0;
-    VectorXd q, v;
-    WrenchStack wrench_E;
-    std::vector<VectorXd> tau_cmd, tau, internals;  ///< per agent
-    std::vector<bool> has_internals;
+    VectorXd t;
+    RowMatrixXd q, v, wrench_E;         ///< wrench_E: the N x 6 stack row-major in 6N columns
+    RowMatrixXd tau_cmd, tau, internals;  ///< agents side by side (columns col_nv, col_w)
+    Eigen::Matrix<bool, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> has_internals;
+    std::vector<Eigen::Index> col_nv, col_w;  ///< agent i's first column in tau / internals
+    std::size_t next = 0, count = 0;
+
+    std::size_t capacity() const { return static_cast<std::size_t>(t.size()); }
   };
 
   /// TAIL_PERIODS (coopmanip/sim/recorder.py): control periods before a stop logged at every step.
@@ -213,8 +217,7 @@ namespace coopmanip
     VectorXd u0;
     /// The unlogged steps of the last kTailPeriods control periods (a ring), logged when the run
     /// stops or diverges; the logs have room for them.
-    std::vector<LoopTailEntry> tail;
-    std::size_t tail_next = 0, tail_count = 0;
+    LoopTail tail;
     bool tail_logged = false;
 
     // Continuous-time control (continuous.cpp; Python: coopmanip/sim/continuous.py).

@@ -204,7 +204,7 @@ def simulate_compiled(
 ) -> SimulationResult:
     """:func:`~coopmanip.sim.runner.simulate` in the compiled core (same arguments, same result,
     ``attrs["implementation"] = "compiled"``). A :class:`KeyboardInterrupt` is seen between chunks
-    (at most 1000 steps; in continuous time also at most 4000 integrator steps, ``kStepsPerRun``)
+    (at most 1000 steps; in continuous time also at most 1000 integrator steps, ``kStepsPerRun``)
     and ends the run as ``status = "interrupted"`` with the steps done so far."""
     loop, noise, limits = build_loop(plant, controllers, q0, v0, config, disturbances, distribution)
     n_steps = config.n_steps
