@@ -7,7 +7,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce demo test system-deps system-deps-test clean core
+.PHONY: reproduce demo test system-deps system-deps-test clean core ros2
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -55,6 +55,7 @@ $(CORE_STAMP): $(STAMP) $(CORE_SOURCES)
 
 core: $(CORE_STAMP)
 
+
 # System packages (scripts/install-system-deps.sh; installs only what is missing, needs root for
 # that). The main job's: the compiler tool-chain for core/. The tests' add headless Chromium
 # (report and 3-D view tests) and Mesa EGL (offscreen MuJoCo rendering tests).
@@ -64,7 +65,17 @@ system-deps:
 system-deps-test:
 	bash scripts/install-system-deps.sh test
 
-test: system-deps-test $(STAMP) $(CORE_STAMP)
+# The tests also need the ROS 2 extra (rclpy and its messages from PyPI, ~260 MB: the ros2
+# verbs' tests run in CI); `make reproduce` does not install it.
+ROS2_STAMP := $(VENV)/.ros2-installed
+
+$(ROS2_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,ros2]'
+	touch $(ROS2_STAMP)
+
+ros2: $(ROS2_STAMP)
+
+test: system-deps-test $(STAMP) $(CORE_STAMP) $(ROS2_STAMP)
 	$(PY) -m pytest -q -n 2 --durations=15
 
 clean:

@@ -504,9 +504,21 @@ namespace coopmanip
              && std::abs(ctx.desired->t0 + (ctx.desired->size() - 1) * period - t_end) < period * (1.0 + 1e-9)))
       f.fail("t_end", format("%.17g s does not end the desired table (%d samples from %.17g s)", t_end,
                              ctx.desired->size(), ctx.desired->t0));
+    double dt = 0.0;
+    int every = 0;
+    if (f.has("dt") || f.has("control_every"))
+    {
+      dt = f.scalar("dt");
+      every = static_cast<int>(f.integer("control_every", 1, 1 << 30));
+      if (!(dt > 0.0 && std::isfinite(dt)) || static_cast<double>(every) * dt != period)
+        f.fail("dt", format("%.17g s times control_every %d is not control_period %.17g s", dt, every, period));
+    }
     const int agent = ctx.index;
     BundleLaw law = readLaw(f, kind, ctx, control::Laws());
     f.checkAllUsed();
-    return AgentBundle{dir, kind, agent, period, t0, t_end, std::move(law)};
+    AgentBundle out{dir, kind, agent, period, t0, t_end, std::move(law)};
+    out.dt = dt;
+    out.control_every = every;
+    return out;
   }
 } // namespace coopmanip

@@ -124,13 +124,48 @@ namespace coopmanip
       }
     }
 
+    /// The event of a law's stop at t (AgentBank._command's exceptions).
+    LoopEvent lawStopEvent(const control::ControllerStop & stop, int i, double t)
+    {
+      if (stop.kind == control::StopKind::SingularConfiguration)
+        return makeEvent(t, "singular_configuration", format("agent %d: %s at t = %.4f s", i, stop.message.c_str(), t),
+                         i);
+      return makeEvent(stop.time, "controller_stop", stop.message, i, true, stop.value, stop.quantity);
+    }
+
+    /// The event of a non-finite command at t.
+    LoopEvent nonFiniteCommandEvent(int i, double t)
+    {
+      return makeEvent(t, "controller_stop", format("agent %d: non-finite torque command at t = %.4f s", i, t), i,
+                       false, 0.0, "tau_cmd");
+    }
+
+    /// Agent i's command a.tau_cmd (finite): counted (`record`), saturated and held (AgentBank._hold).
+    void holdCommand(const LoopModel & m, LoopData & d, int i, bool record)
+    {
+      const LoopSettings & s = m.settings;
+      LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
+      const VectorXd & lim = s.torque_limits[static_cast<std::size_t>(i)];
+      if (record)
+      {
+        a.has_internals = true;
+        ++a.calls;
+        a.tau_cmd_peak = a.tau_cmd_peak.cwiseMax(a.tau_cmd.cwiseAbs());
+        a.saturated += static_cast<long>((a.tau_cmd.array().abs() > lim.array()).count());
+      }
+      if (s.saturate)
+        a.tau = a.tau_cmd.cwiseMax(-lim).cwiseMin(lim);  // np.clip
+      else
+        a.tau = a.tau_cmd;
+      d.forcing.tau_held.segment(m.plant.v_start[static_cast<std::size_t>(i)], a.tau.size()) = a.tau;
+    }
+
     /// One working agent's law on its reading (a.qm, a.dqm): (start: initialize,) compute,
     /// saturate, apply (AgentBank._command and _hold). `record`: the call counts (statistics
     /// and logged internals; a continuous-time stage does not). False on a stop, whose event
     /// is left in d.stage_stop, not recorded.
     bool callAgent(const LoopModel & m, LoopData & d, int i, double t, bool start, bool record)
     {
-      const LoopSettings & s = m.settings;
       LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
       const control::ControllerStop * stop = nullptr;
       bool finite = true;
@@ -169,32 +204,38 @@ namespace coopmanip
         m.agents[static_cast<std::size_t>(i)]);
       if (stop != nullptr)
       {
-        if (stop->kind == control::StopKind::SingularConfiguration)
-          d.stage_stop = makeEvent(t, "singular_configuration",
-                                   format("agent %d: %s at t = %.4f s", i, stop->message.c_str(), t), i);
-        else
-          d.stage_stop = makeEvent(stop->time, "controller_stop", stop->message, i, true, stop->value, stop->quantity);
+        d.stage_stop = lawStopEvent(*stop, i, t);
         return false;
       }
       if (!finite)
       {
-        d.stage_stop = makeEvent(t, "controller_stop", format("agent %d: non-finite torque command at t = %.4f s", i, t),
-                                 i, false, 0.0, "tau_cmd");
+        d.stage_stop = nonFiniteCommandEvent(i, t);
         return false;
       }
-      const VectorXd & lim = s.torque_limits[static_cast<std::size_t>(i)];
-      if (record)
+      holdCommand(m, d, i, record);
+      return true;
+    }
+
+    /// External agents at control step k: the first visit reads every working agent's sensors and
+    /// pauses (false, d.awaiting); the next, once every working agent's command is given, goes on.
+    bool externalControl(const LoopModel & m, LoopData & d, long k)
+    {
+      if (!d.awaiting)
       {
-        a.has_internals = true;
-        ++a.calls;
-        a.tau_cmd_peak = a.tau_cmd_peak.cwiseMax(a.tau_cmd.cwiseAbs());
-        a.saturated += static_cast<long>((a.tau_cmd.array().abs() > lim.array()).count());
+        const long c = k / m.settings.control_every;
+        for (int i = 0; i < m.nAgents(); ++i)
+        {
+          d.commanded[static_cast<std::size_t>(i)] = false;
+          if (!d.agents[static_cast<std::size_t>(i)]->failed)
+            readSensors(m, d, i, c);
+        }
+        d.awaiting = true;
+        return false;
       }
-      if (s.saturate)
-        a.tau = a.tau_cmd.cwiseMax(-lim).cwiseMin(lim);  // np.clip
-      else
-        a.tau = a.tau_cmd;
-      d.forcing.tau_held.segment(m.plant.v_start[static_cast<std::size_t>(i)], a.tau.size()) = a.tau;
+      for (int i = 0; i < m.nAgents(); ++i)
+        if (!d.agents[static_cast<std::size_t>(i)]->failed && !d.commanded[static_cast<std::size_t>(i)])
+          throw std::logic_error(format("Loop: agent %d has no command for step %ld (set_command)", i, k));
+      d.awaiting = false;
       return true;
     }
 
@@ -538,6 +579,8 @@ namespace coopmanip
         && (s.control_every != 1 || s.sensors.noise_q || s.sensors.noise_dq || s.sensors.encoder_resolution > 0
             || s.sensors.delay_samples != 0))
       throw std::invalid_argument("Loop: continuous-time control needs control_every = 1 and ideal sensors");
+    if (s.continuous && s.external)
+      throw std::invalid_argument("Loop: external agents need sampled control (not continuous-time)");
     if (s.continuous && !(s.rtol > 0 && s.rtol < 1 && s.atol > 0))
       throw std::invalid_argument("Loop: rtol must be in (0, 1) and atol positive");
     disturbances.tau_held = VectorXd::Zero(plant.model.nv);
@@ -698,6 +741,7 @@ namespace coopmanip
         format("Loop: q0 needs %d entries and v0 %d (the plant's nq, nv)", p.model.nq, p.model.nv));
     forcing.tau_held = VectorXd::Zero(p.model.nv);
     active.assign(static_cast<std::size_t>(N), true);
+    commanded.assign(static_cast<std::size_t>(N), false);
     for (int i = 0; i < N; ++i)
     {
       const std::size_t ii = static_cast<std::size_t>(i);
@@ -768,8 +812,8 @@ namespace coopmanip
       }
       const long k = d.k;
       const double t = static_cast<double>(k) * s.dt;  // Python: t = k * dt
-      failuresDue(m, d, t);
-      if (k % s.control_every == 0 && !controlAgents(m, d, t, k))
+      failuresDue(m, d, t);  // (again after a pause: no new failure is due at the same t)
+      if (k % s.control_every == 0 && !(s.external ? externalControl(m, d, k) : controlAgents(m, d, t, k)))
         break;
       try
       {
@@ -806,5 +850,95 @@ namespace coopmanip
     if (d.status == LoopStatus::Stopped || d.status == LoopStatus::Diverged)
       logTail(m, d);
     return d.ended();
+  }
+  // --- external agents -----------------------------------------------------------------------
+
+  namespace
+  {
+    /// The pending agent i (std::logic_error when the loop awaits no command from it).
+    LoopAgent & pendingAgent(const LoopModel & m, LoopData & d, int i)
+    {
+      if (!m.settings.external)
+        throw std::logic_error("Loop: not a loop of external agents (external = false)");
+      if (!d.awaiting || d.ended())
+        throw std::logic_error("Loop: no control instant is awaiting commands");
+      if (i < 0 || i >= m.nAgents())
+        throw std::invalid_argument(format("Loop: agent %d: index out of range", i));
+      LoopAgent & a = *d.agents[static_cast<std::size_t>(i)];
+      if (a.failed)
+        throw std::logic_error(format("Loop: agent %d has failed: it gives no command", i));
+      if (d.commanded[static_cast<std::size_t>(i)])
+        throw std::logic_error(format("Loop: agent %d's command for step %ld was given already", i, d.k));
+      return a;
+    }
+
+    /// The run stops at the pending instant with event e (the loop's stop: tail logged).
+    void stopWith(const LoopModel & m, LoopData & d, LoopEvent e)
+    {
+      d.events.push_back(std::move(e));
+      d.status = LoopStatus::Stopped;
+      d.awaiting = false;
+      detail::logTail(m, d);
+    }
+  } // namespace
+
+  void setCommand(const LoopModel & m, LoopData & d, int i, const VectorXd & tau_cmd, const VectorXd & outputs)
+  {
+    LoopAgent & a = pendingAgent(m, d, i);
+    if (tau_cmd.size() != a.tau_cmd.size() || outputs.size() != a.internals.size())
+      throw std::invalid_argument(format("set_command: agent %d's command needs %ld torques and %ld outputs, got %ld "
+                                         "and %ld",
+                                         i, long(a.tau_cmd.size()), long(a.internals.size()), long(tau_cmd.size()),
+                                         long(outputs.size())));
+    const double t = static_cast<double>(d.k) * m.settings.dt;
+    if (!tau_cmd.allFinite())
+    {
+      stopWith(m, d, nonFiniteCommandEvent(i, t));
+      return;
+    }
+    a.tau_cmd = tau_cmd;
+    // The reported outputs into the law's own output struct (the same layout), for its funnel ratios.
+    visitLaw(m, d, i, [&](const auto & law, auto & ld) {
+      typedef TraitsOf<decltype(law)> Traits;
+      const double * src = outputs.data();
+      Traits::visitOutputs(ld.out, [&](const char *, const double * x, Eigen::Index n) {
+        std::copy(src, src + n, const_cast<double *>(x));  // ld.out is this loop's own (non-const) data
+        src += n;
+      });
+      double rs, rv;
+      Traits::funnelRatios(ld.out, rs, rv);
+      keepMax(a.funnel_ratio_max, rs);
+      keepMax(a.velocity_funnel_ratio_max, rv);
+    });
+    a.internals = outputs;
+    holdCommand(m, d, i, true);
+    d.commanded[static_cast<std::size_t>(i)] = true;
+  }
+
+  void stopByAgent(const LoopModel & m, LoopData & d, int i, const std::string & kind, const std::string & message,
+                   double time, double value, const std::string & quantity)
+  {
+    pendingAgent(m, d, i);
+    const double t = static_cast<double>(d.k) * m.settings.dt;
+    if (kind == "non_finite_command")
+    {
+      stopWith(m, d, nonFiniteCommandEvent(i, t));
+      return;
+    }
+    control::ControllerStop stop;
+    stop.kind = kind == "singular_configuration" ? control::StopKind::SingularConfiguration
+                                                 : control::StopKind::FunnelLeft;
+    stop.message = message;
+    stop.time = time;
+    stop.value = value;
+    stop.quantity = quantity;
+    stopWith(m, d, lawStopEvent(stop, i, t));
+  }
+
+  void abortRun(const LoopModel & m, LoopData & d, const std::string & kind, const std::string & message, int agent)
+  {
+    if (!m.settings.external || !d.awaiting || d.ended())
+      throw std::logic_error("Loop: no control instant is awaiting commands");
+    stopWith(m, d, makeEvent(static_cast<double>(d.k) * m.settings.dt, kind.c_str(), message, agent));
   }
 } // namespace coopmanip

@@ -123,7 +123,7 @@ namespace
            const std::string & scheme, bool project, bool saturate, const std::vector<VectorXd> & torque_limits,
            int log_every, double log_dense_until, double drift_tolerance,
            const std::vector<std::tuple<double, int, std::string>> & failures, bool noise_q, bool noise_dq,
-           double encoder_resolution, int delay_samples, bool continuous, double rtol, double atol) {
+           double encoder_resolution, int delay_samples, bool continuous, double rtol, double atol, bool external) {
           std::vector<AgentLaw> agents;
           agents.reserve(laws.size());
           for (std::size_t i = 0; i < laws.size(); ++i)
@@ -148,6 +148,7 @@ namespace
           s.continuous = continuous;
           s.rtol = rtol;
           s.atol = atol;
+          s.external = external;
           new (self) LoopModel(plant, std::move(agents), disturbances, distribution0, std::move(s));
         },
         "plant"_a, "laws"_a, "disturbances"_a, "distribution0"_a, "dt"_a, "control_every"_a, "n_steps"_a,
@@ -155,12 +156,13 @@ namespace
         "log_dense_until"_a = 0.0, "drift_tolerance"_a = 1e-6,
         "failures"_a = std::vector<std::tuple<double, int, std::string>>(), "noise_q"_a = false,
         "noise_dq"_a = false, "encoder_resolution"_a = 0.0, "delay_samples"_a = 0, "continuous"_a = false,
-        "rtol"_a = 1e-6, "atol"_a = 1e-8,
+        "rtol"_a = 1e-6, "atol"_a = 1e-8, "external"_a = false,
         "laws: one coopmanip_core._laws law per agent (copied); disturbances: a Forcing with the paper's "
         "disturbances (its tau_held is ignored); distribution0: G_M^+ at R = I (6N x 6); failures: "
         "(time, agent, 'limp' | 'release') in time order; noise_q / noise_dq: the run's sensors add the noise "
         "given by set_noise; continuous: the laws at every stage of Dormand-Prince 5(4) under rtol, atol "
-        "(dt the logging grid, n_steps its intervals).")
+        "(dt the logging grid, n_steps its intervals); external: the agents' commands come from outside "
+        "(readings, set_command, stop_by_agent, abort_run; the laws only give the layout of their outputs).")
       .def_prop_ro("n_agents", &LoopModel::nAgents)
       .def_ro("n_logged", &LoopModel::n_logged, "Rows of the logs (SimulationConfig.logged over the run).")
       .def_ro("noise_width", &LoopModel::noise_width)
@@ -188,6 +190,8 @@ namespace
       .def_ro("output_layouts", &LoopData::output_layouts,
               "Per agent: [(name, size)] of its law's internals (the order of _laws.output_layout).")
       .def_prop_ro("active", [](const LoopData & d) { return d.active; }, "Grasps still acting.")
+      .def_ro("awaiting", &LoopData::awaiting,
+              "External agents: paused at control step k, the readings out, waiting for the commands.")
       .def_ro("steps_accepted", &LoopData::steps_accepted, "Continuous-time control: accepted steps.")
       .def_ro("steps_rejected", &LoopData::steps_rejected, "Continuous-time control: rejected steps.")
       .def_ro("evaluations", &LoopData::evaluations, "Continuous-time control: right-hand-side evaluations.")
@@ -213,6 +217,26 @@ namespace
       "model"_a, "data"_a, "first"_a, "rows"_a,
       "Sensor noise for control instants first, first+1, ...: (rows, noise_width), agent i's q noise at "
       "noise_offset[i], its dq noise right after.");
+    m.def(
+      "readings",
+      [](const LoopData & d) {
+        if (!d.awaiting)
+          throw std::logic_error("readings: no control instant is awaiting commands");
+        nb::list out;
+        for (const auto & a : d.agents)
+          out.append(a->failed ? nb::none() : nb::cast(std::make_pair(VectorXd(a->qm), VectorXd(a->dqm))));
+        return out;
+      },
+      "data"_a,
+      "External agents, while awaiting: per agent its reading (q, dq) at step k (its sensors applied), None for a "
+      "failed agent.");
+    m.def("set_command", &coopmanip::setCommand, "model"_a, "data"_a, "agent"_a, "tau_cmd"_a, "outputs"_a,
+          "External agents: agent's command (N m) and its law's outputs at the pending instant (loop.hpp).");
+    m.def("stop_by_agent", &coopmanip::stopByAgent, "model"_a, "data"_a, "agent"_a, "kind"_a, "message"_a,
+          "time"_a, "value"_a, "quantity"_a,
+          "External agents: agent's law stopped at the pending instant (a ControllerStop's fields); the run stops.");
+    m.def("abort_run", &coopmanip::abortRun, "model"_a, "data"_a, "kind"_a, "message"_a, "agent"_a = -1,
+          "External agents: end the run at the pending instant with an event (e.g. agent_timeout).");
     m.def(
       "logs", &logsDict,
       "data"_a,

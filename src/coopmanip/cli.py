@@ -275,42 +275,54 @@ def _warn_stale(out: Path, overwrite: bool) -> None:
             )
 
 
-def cmd_run(args) -> int:
-    from .app.run import run
-    from .app.scenario import scenario_folder
+def _run_progress(scn, args):
+    return Progress(scn.name, enabled=not args.verbose)  # -v prints log lines instead
 
-    scn, text = _load(args.scenario)
-    out = Path(args.out)
-    _warn_stale(out, args.overwrite)
-    bar = Progress(scn.name, enabled=not args.verbose)  # -v prints log lines instead
-    try:
-        outcome = run(
-            scn,
-            out,
-            text=text,
-            duration=args.duration,
-            figures=not args.no_figures,
-            progress=bar,
-            overwrite=args.overwrite,
-            view3d=not (args.no_view3d or args.no_figures),
-            folder=scenario_folder(args.scenario),
-        )
-    finally:
-        bar.close()
+
+def _finish_run(outcome, out) -> int:
+    """Print a run's warnings, stops and summary; its exit status."""
     for w in outcome.warnings:
         print(f"coopmanip: warning: {w}", file=sys.stderr)
     _print_stops(outcome)
-    print(f"{outcome.scenario} ({outcome.controller}) -> {args.out}")
+    print(f"{outcome.scenario} ({outcome.controller}) -> {out}")
     print(_summary(outcome.metrics))
     if outcome.status == "interrupted":
         print(
             f"coopmanip: interrupted at {_num(outcome.metrics.get('sim_time_s'), 's')} of "
-            f"{_num(outcome.duration_s, 's')}; the partial result is in {args.out} "
+            f"{_num(outcome.duration_s, 's')}; the partial result is in {out} "
             '(results.h5 and metrics.json with status "interrupted", no figures)',
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
     return 0 if outcome.completed else EXIT_RUN_STOPPED
+
+
+def _run_kwargs(args, scn, text, bar) -> dict:
+    from .app.scenario import scenario_folder
+
+    return dict(
+        text=text,
+        duration=args.duration,
+        figures=not args.no_figures,
+        progress=bar,
+        overwrite=args.overwrite,
+        view3d=not (args.no_view3d or args.no_figures),
+        folder=scenario_folder(args.scenario),
+    )
+
+
+def cmd_run(args) -> int:
+    from .app.run import run
+
+    scn, text = _load(args.scenario)
+    out = Path(args.out)
+    _warn_stale(out, args.overwrite)
+    bar = _run_progress(scn, args)
+    try:
+        outcome = run(scn, out, **_run_kwargs(args, scn, text, bar))
+    finally:
+        bar.close()
+    return _finish_run(outcome, args.out)
 
 
 def cmd_reproduce(args) -> int:
@@ -549,6 +561,101 @@ def cmd_export_mjcf(args) -> int:
     return 0
 
 
+def cmd_export_bundle(args) -> int:
+    from .app.bundles import export_bundle
+    from .app.scenario import scenario_folder
+
+    scn, text = _load(args.scenario)
+    b = export_bundle(
+        scn,
+        args.agent,
+        Path(args.output),
+        text=text,
+        duration=args.duration,
+        overwrite=args.overwrite,
+        folder=scenario_folder(args.scenario),
+    )
+    print(
+        f"{b.directory}: agent {b.agent}, {b.law} law, arm {b.arm} (joints {', '.join(b.joints)}); "
+        f"control period {_num(b.control_period, 's')} ({b.control_every} x dt {b.dt:g} s) up to {_num(b.t_end, 's')}"
+    )
+    return 0
+
+
+# --- ROS 2 ----------------------------------------------------------------------------
+
+
+def cmd_ros2_agent(args) -> int:
+    from .ros2.agent import run_agent
+
+    def ready(bundle, ns: str) -> None:
+        print(
+            f"agent {bundle.agent} ({bundle.kind} law, {len(bundle.joints)} joints) on {ns}: "
+            f"{ns}/joint_states -> {ns}/effort_controller/commands",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    end = run_agent(args.bundle, args.ns, on_ready=ready)
+    if end.error:
+        return _err(end.error)
+    if end.stop is not None:
+        st = end.stop
+        print(
+            f"coopmanip: agent {st.agent} stopped at control tick {st.tick}: {st.message}; "
+            "zero torque and a /diagnostics error were published",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_STOPPED
+    return 0
+
+
+def _plant_options(args):
+    from .ros2.plant import PlantOptions
+
+    ns = [n.strip() for n in args.ns.split(",")] if args.ns else None
+    if args.timeout <= 0 or args.startup_timeout <= 0:
+        raise BadInput("--timeout and --startup-timeout: give a positive number of seconds")
+    return PlantOptions(namespaces=ns, timeout=args.timeout, startup_timeout=args.startup_timeout)
+
+
+def cmd_ros2_sim(args) -> int:
+    from .app.run import run
+    from .ros2.interface import require
+    from .ros2.plant import plant_simulator
+
+    require()
+    scn, text = _load(args.scenario)
+    out = Path(args.out)
+    _warn_stale(out, args.overwrite)
+    opts = _plant_options(args)
+    bar = _run_progress(scn, args)
+    try:
+        outcome = run(scn, out, simulator=plant_simulator(opts), **_run_kwargs(args, scn, text, bar))
+    finally:
+        bar.close()
+    return _finish_run(outcome, args.out)
+
+
+def cmd_ros2_run(args) -> int:
+    from .ros2.launch import ros2_run
+
+    scn, text = _load(args.scenario)
+    out = Path(args.out)
+    _warn_stale(out, args.overwrite)
+    opts = _plant_options(args)
+    bar = _run_progress(scn, args)
+    try:
+        r = ros2_run(scn, out, options=opts, domain_id=args.domain_id, **_run_kwargs(args, scn, text, bar))
+    finally:
+        bar.close()
+    for agent, status, last in r.agents:
+        how = "ended by the run" if status == 0 else f"exit status {status}" + (f": {last}" if last else "")
+        print(f"coopmanip: agent {agent} process: {how}", file=sys.stderr)
+    print(f"ROS 2 domain {r.domain_id}, {len(r.agents)} agent processes")
+    return _finish_run(r.outcome, args.out)
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
@@ -682,6 +789,17 @@ VERBS = {
         [
             "coopmanip animate out/exp/results.h5 -o out/exp/run.mp4",
             "coopmanip animate out/exp/results.h5 -o run.gif --size 320x240 --fps 15 --t1 5 --speed 2",
+        ],
+    ),
+    "export-bundle": (
+        "write one agent's compiled law as an agent bundle (for ros2 agent, realtime_agent, your own C++ loop)",
+        ["coopmanip export-bundle paper-exp-adaptive --agent 0 -o bundles/agent0"],
+    ),
+    "ros2": (
+        "run the agents as ROS 2 nodes, one process per arm (docs/ros2.md): agent, sim, run",
+        [
+            "coopmanip ros2 run paper-exp-adaptive --out out/ros2 --duration 0.5",
+            "coopmanip ros2 sim paper-exp-adaptive --out out/sim & coopmanip ros2 agent bundles/agent0",
         ],
     ),
     "clean": (
@@ -825,6 +943,88 @@ def _add_scene_verbs(verb) -> None:
     s.add_argument("--distance", type=float, metavar="M", help="camera distance (m; default 1.5 x the scene's extent)")
 
 
+AGENT_EXIT_CODES = """exit status:
+  0    ended by SIGINT or SIGTERM (the normal end of a controller)
+  1    the law stopped (a funnel left, a singular arm, a non-finite torque): a zero-torque command
+       and a /diagnostics error were published
+  2    bad input: the bundle, the joints (names, order, sizes) of a joint_states message, an option
+  3    internal error (a bug)"""
+
+
+def _add_plant_options(s, many: bool) -> None:
+    s.add_argument("scenario", help="built-in name or TOML path (sampled control, the compiled core)")
+    s.add_argument("--out", required=True, metavar="DIR", help=_OUT_HELP)
+    s.add_argument("--overwrite", action="store_true", help=_OVERWRITE_HELP)
+    s.add_argument("--duration", type=float, metavar="S", help="override the simulated duration (s)")
+    s.add_argument("--no-figures", action="store_true", help="write results.h5 and metrics.json only")
+    s.add_argument("--no-view3d", action="store_true", help="do not write view3d.html")
+    s.add_argument("--ns", metavar="NS0,NS1,...", help="the agents' namespaces, in order (default /agent0,/agent1,...)")
+    s.add_argument(
+        "--timeout", type=float, default=10.0, metavar="S", help="seconds a tick waits for every command (default 10)"
+    )
+    s.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="seconds the first tick waits, the agents' discovery included (default 60)",
+    )
+    if many:
+        s.add_argument(
+            "--domain-id",
+            type=int,
+            metavar="N",
+            help="ROS_DOMAIN_ID of the run (default: a free one, held for the run); discovery stays on localhost",
+        )
+
+
+def _add_ros2_verbs(verb) -> None:
+    """export-bundle and ros2 (agent, sim, run)."""
+    s = verb("export-bundle", cmd_export_bundle)
+    s.add_argument("scenario", help="built-in name or TOML path")
+    s.add_argument("--agent", type=int, required=True, metavar="I", help="the agent (arm) index, from 0")
+    s.add_argument("-o", "--output", required=True, metavar="DIR", help="the bundle folder (model.txt, agent.txt)")
+    s.add_argument("--overwrite", action="store_true", help="replace the files coopmanip wrote in DIR before")
+    s.add_argument("--duration", type=float, metavar="S", help="the desired table's duration (s; default the scenario's)")
+    r = verb("ros2", None)
+    sub = r.add_subparsers(dest="ros2_command", required=True, metavar="NODE")
+    fmt = argparse.RawDescriptionHelpFormatter
+    a = sub.add_parser(
+        "agent",
+        help="one arm's controller node, its law from a bundle",
+        description="One arm's controller as an rclpy node: NS/joint_states in, NS/effort_controller/commands out "
+        "(the bundle's compiled law; time counted in control ticks from the first message).",
+        epilog="example:\n  coopmanip export-bundle paper-exp-adaptive --agent 0 -o b0 && coopmanip ros2 agent b0\n\n"
+        + AGENT_EXIT_CODES,
+        formatter_class=fmt,
+    )
+    a.add_argument("bundle", metavar="BUNDLE_DIR", help="an agent bundle (coopmanip export-bundle)")
+    a.add_argument("--ns", metavar="NS", help="the node's namespace (default /agent<i>, i the bundle's agent)")
+    a.set_defaults(func=cmd_ros2_agent)
+    p = sub.add_parser(
+        "sim",
+        help="the exact plant as a node, in lockstep with agent nodes started elsewhere",
+        description="The compiled plant as a ROS 2 node: /clock, NS/joint_states per arm; it waits for every "
+        "agent's command each tick (reliable QoS) and writes results.h5 and metrics.json as run does "
+        '(transport = "ros2"). The ROS_DOMAIN_ID of the environment.',
+        epilog="example:\n  coopmanip ros2 sim paper-exp-adaptive --out out/sim --duration 0.5\n\n" + EXIT_CODES,
+        formatter_class=fmt,
+    )
+    _add_plant_options(p, many=False)
+    p.set_defaults(func=cmd_ros2_sim)
+    q = sub.add_parser(
+        "run",
+        help="the plant and one agent process per arm on a domain of their own, cleaned up on exit",
+        description="The plant node and one `coopmanip ros2 agent` process per arm (bundles exported for the "
+        "run), on a free ROS_DOMAIN_ID with discovery on localhost; every child is ended on exit, error, Ctrl-C "
+        "or SIGTERM. The same results.h5 as `coopmanip run` (docs/ros2.md).",
+        epilog="example:\n  coopmanip ros2 run paper-exp-adaptive --out out/ros2 --duration 0.5\n\n" + EXIT_CODES,
+        formatter_class=fmt,
+    )
+    _add_plant_options(q, many=True)
+    q.set_defaults(func=cmd_ros2_run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="coopmanip",
@@ -858,6 +1058,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_verbs(verb)
     _add_study_verbs(verb)
     _add_scene_verbs(verb)
+    _add_ros2_verbs(verb)
     s = verb("clean", cmd_clean)
     s.add_argument("folder", metavar="DIR", help="the --out folder of the killed run")
     verb("demo", _demo)

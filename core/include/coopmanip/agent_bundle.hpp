@@ -53,6 +53,11 @@
 //   theta_O 1 10                         the context's object parameters
 //   gravity_W 1 3                        m/s^2, world
 //   control_period 1 1                   s, the grid of the desired table
+//   dt 1 1, control_every 1 1            optional: the plant step (s) and steps per control
+//                                        period of the run it was exported from
+//                                        (control_period = control_every dt); control
+//                                        instant k is then at t = (k control_every) dt, the
+//                                        exact double the in-process loop passes (AgentBundle::instant)
 //   t_end 1 1                            s, the last grid time the table covers (informative)
 //   desired_t0 1 1                       s, first grid time
 //   desired_t n 1                        s, t0 + k control_period
@@ -160,6 +165,17 @@ namespace coopmanip
     double control_period;  ///< s
     double t0, t_end;       ///< s, first and last time of the desired table (0 without one)
     BundleLaw law;
+    double dt = 0.0;        ///< s, the exporting run's plant step (0: not in the bundle)
+    int control_every = 0;  ///< its plant steps per control period (0: not in the bundle)
+
+    /// The time (s) of control instant k counted from the start: t0 + (k control_every) dt
+    /// when the bundle has its run's grid (exactly the loop's time), else t0 + k control_period.
+    double instant(long k) const
+    {
+      if (control_every > 0)
+        return t0 + static_cast<double>(k * control_every) * dt;
+      return t0 + static_cast<double>(k) * control_period;
+    }
 
     /// The law as `L` (BundleError when the bundle holds another law).
     template<typename L>

@@ -26,6 +26,15 @@
 // Random and offline inputs come from Python: the sensor noise (set_noise, drawn there from
 // the Sensors generator in its order), the desired trajectory (the laws' tables), the
 // disturbances' frequencies and phases, the distribution matrix G_M^+ at R = I.
+//
+// External agents (settings.external; coopmanip.ros2, the agents in their own processes):
+// step 2 is split at the control instant. run() reads every working agent's sensors (the
+// same Sensors code) and returns with data.awaiting set; the caller hands the readings
+// (readings) to the agents and gives back each working agent's command with its law's
+// outputs (setCommand), or its stop (stopByAgent), or ends the run (abortRun), then calls
+// run() again, which holds the commands and steps on exactly as with the laws inside. The
+// model still holds one law per agent: only to read the outputs the agents report (their
+// layout, the funnel ratios); it never steps them.
 #pragma once
 
 #include <limits>
@@ -92,6 +101,8 @@ namespace coopmanip
     /// grid and the first trial step, n_steps the grid intervals; ideal sensors only.
     bool continuous = false;
     double rtol = 1e-6, atol = 1e-8;
+    /// The agents' commands come from outside (see the top of this file); sampled control only.
+    bool external = false;
   };
 
   /// Immutable description of one run (Python: the arguments of simulate).
@@ -226,6 +237,10 @@ namespace coopmanip
     long steps_accepted = 0, steps_rejected = 0, evaluations = 0;
     double h_min = std::numeric_limits<double>::infinity(), h_max = 0.0;
     LoopEvent stage_stop;              ///< a law's stop at a stage, not yet the run's
+
+    // External agents (settings.external).
+    bool awaiting = false;             ///< paused at control step k: the readings are out
+    std::vector<bool> commanded;       ///< per agent: its command for step k was given
     RowMatrixXd K;                     ///< (7, ny) Dormand-Prince stages, ny = 2 nv + nx
     VectorXd y0, y1, ys, err, cq, q_start, ys_dq, cv;
 
@@ -251,4 +266,28 @@ namespace coopmanip
   /// columns: agent i's q noise at noise_offset[i], its dq noise after it); replaces the
   /// previous rows. Allocates (once per call, not per step).
   void setNoise(const LoopModel & model, LoopData & data, long first, const RowMatrixXd & rows);
+
+  // --- external agents (settings.external) -------------------------------------------------
+  // While data.awaiting, agents[i]->qm and ->dqm hold working agent i's reading at step k
+  // (t = k dt); a failed agent gets no reading and gives no command. std::logic_error when
+  // called while not awaiting (or twice for one agent), std::invalid_argument on sizes.
+
+  /// Agent i's command `tau_cmd` (N m, arm nv) at the pending control instant, with its law's
+  /// outputs (`outputs`: the internals of its step, in output layout order) for the logs and
+  /// the funnel ratios: checked, counted, saturated and held exactly as the loop does with the
+  /// law inside. A non-finite command stops the run as there (controller_stop on "tau_cmd").
+  void setCommand(const LoopModel & model, LoopData & data, int agent, const VectorXd & tau_cmd,
+                  const VectorXd & outputs);
+
+  /// Agent i's law stopped at the pending instant: the run stops with the event the loop records
+  /// for that stop (`kind` a ControllerStop kind name: "singular_configuration" gives a
+  /// singular_configuration event, any other a controller_stop at `time` with `value`, `quantity`,
+  /// `message`; "non_finite_command" the loop's non-finite command stop).
+  void stopByAgent(const LoopModel & model, LoopData & data, int agent, const std::string & kind,
+                   const std::string & message, double time, double value, const std::string & quantity);
+
+  /// End the run at the pending instant with event `kind` (e.g. "agent_timeout": no command came)
+  /// at t = k dt, naming `agent` (-1: none); status stopped, the stop's tail logged.
+  void abortRun(const LoopModel & model, LoopData & data, const std::string & kind, const std::string & message,
+                int agent);
 } // namespace coopmanip

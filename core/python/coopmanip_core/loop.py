@@ -41,7 +41,11 @@ class Loop:
     ``noise_q`` / ``noise_dq`` (the sensors add the noise given by :meth:`set_noise`),
     ``encoder_resolution`` (rad), ``delay_samples`` (0 or 1); ``continuous``: the laws at
     every stage of Dormand-Prince 5(4) under ``rtol``, ``atol`` (``dt`` the logging grid,
-    ``n_steps`` its intervals; coopmanip.sim.continuous).
+    ``n_steps`` its intervals; coopmanip.sim.continuous). ``external``: the agents run
+    elsewhere (coopmanip.ros2): :meth:`run` pauses at every control instant with
+    :attr:`awaiting` set, :meth:`readings` gives what each agent's sensors read, and
+    :meth:`set_command` / :meth:`stop_by_agent` / :meth:`abort_run` answer before the next
+    :meth:`run` (``laws`` then only give the layout of each agent's outputs).
     """
 
     def __init__(
@@ -71,6 +75,7 @@ class Loop:
         continuous: bool = False,
         rtol: float = 1e-6,
         atol: float = 1e-8,
+        external: bool = False,
     ):
         if disturbances is None:
             disturbances = Forcing(np.zeros(plant.nv))
@@ -97,6 +102,7 @@ class Loop:
             continuous=bool(continuous),
             rtol=float(rtol),
             atol=float(atol),
+            external=bool(external),
         )
         self.data = LoopData(self.model, np.asarray(q0, dtype=float), np.asarray(v0, dtype=float))
 
@@ -118,6 +124,36 @@ class Loop:
         """Sensor noise for control instants ``first, first + 1, ...``: ``(n, noise_width)``,
         agent i's q noise at columns ``noise_offset[i]:+nq``, its dq noise right after."""
         _loop.set_noise(self.model, self.data, int(first), np.ascontiguousarray(rows, dtype=float))
+
+    # --- external agents (external=True) -----------------------------------------------
+
+    @property
+    def awaiting(self) -> bool:
+        """Paused at a control instant (step :attr:`k`), waiting for the agents' commands."""
+        return self.data.awaiting
+
+    def readings(self) -> list:
+        """While :attr:`awaiting`: per agent its reading ``(q, dq)`` (rad, rad/s; its sensor model
+        applied), ``None`` for a failed agent."""
+        return _loop.readings(self.data)
+
+    def set_command(self, agent: int, tau_cmd: np.ndarray, outputs: np.ndarray) -> None:
+        """Agent ``agent``'s command (N m) with its law's outputs (the internals in
+        ``output_layouts[agent]`` order) at the pending instant."""
+        _loop.set_command(
+            self.model, self.data, int(agent), np.asarray(tau_cmd, dtype=float), np.asarray(outputs, dtype=float)
+        )
+
+    def stop_by_agent(self, agent: int, kind: str, message: str, time: float, value: float, quantity: str) -> None:
+        """Agent ``agent``'s law stopped (a ControllerStop's fields; ``kind = "non_finite_command"``
+        for a non-finite command): the run stops with the event the loop records for it."""
+        _loop.stop_by_agent(
+            self.model, self.data, int(agent), str(kind), str(message), float(time), float(value), str(quantity)
+        )
+
+    def abort_run(self, kind: str, message: str, agent: int = -1) -> None:
+        """End the run at the pending instant with an event ``kind`` naming ``agent``."""
+        _loop.abort_run(self.model, self.data, str(kind), str(message), int(agent))
 
     # --- state and results ----------------------------------------------------------------
 

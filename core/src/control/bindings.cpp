@@ -30,6 +30,7 @@
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include "coopmanip/agent_bundle.hpp"
 #include "coopmanip/control/law_list.hpp"
 
 namespace nb = nanobind;
@@ -544,6 +545,43 @@ namespace
   }
 } // namespace
 
+namespace
+{
+  /// load_agent_bundle: the bundle's law as an object of its bound class (a copy), with the grid.
+  void bindBundle(nb::module_ & m)
+  {
+    m.def(
+      "load_agent_bundle",
+      [](const std::string & directory) {
+        AgentBundle b = [&] {
+          try
+          {
+            return loadAgentBundle(directory);
+          }
+          catch (const BundleError & e)
+          {
+            throw nb::value_error(e.what());
+          }
+        }();
+        nb::dict out;
+        out["directory"] = b.directory;
+        out["kind"] = b.kind;
+        out["agent"] = b.agent;
+        out["control_period"] = b.control_period;
+        out["t0"] = b.t0;
+        out["t_end"] = b.t_end;
+        out["dt"] = b.dt;
+        out["control_every"] = b.control_every;
+        out["law"] = std::visit([](const auto & law) { return nb::cast(law); }, b.law);
+        return out;
+      },
+      "directory"_a,
+      "coopmanip::loadAgentBundle(directory) (agent_bundle.hpp): a dict with the bundle's law (`law`, a law of this "
+      "module), `kind`, `agent`, `control_period`, `t0`, `t_end` (s) and its run's grid `dt` (s) and "
+      "`control_every` (0 when the bundle has none). ValueError naming the file, line and field on a bad bundle.");
+  }
+} // namespace
+
 NB_MODULE(_laws, m)
 {
   m.doc() = "coopmanip C++ core: the agent control laws (mirror of coopmanip.control), one binding per law of "
@@ -554,4 +592,5 @@ NB_MODULE(_laws, m)
   bindContext(m);
   bindLaws(m, Laws());
   bindConventions(m);
+  bindBundle(m);
 }

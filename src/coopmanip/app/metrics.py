@@ -137,6 +137,7 @@ def compute_metrics(r: SimulationResult, scenario: str, controller: str) -> dict
         "backend": r.attrs.get("backend", "pinocchio"),
         "implementation": r.attrs.get("implementation", "python"),
         "implementation_reason": r.attrs.get("implementation_reason", ""),
+        "transport": r.attrs.get("transport", "in_process"),
         "chain_solver": r.attrs.get("chain_solver", ""),
         "controller": controller,
         "control": r.attrs.get("control", "sampled"),

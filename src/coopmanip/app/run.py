@@ -32,8 +32,13 @@ __all__ = ["RunOutcome", "run", "with_duration", "STOP_KINDS"]
 
 log = logging.getLogger(__name__)
 
-#: Event kinds that end a run early.
-STOP_KINDS = ("controller_stop", "non_finite", "singular_configuration")
+#: Event kinds that end a run early (agent_timeout, agent_lost: a transport's agent that sent no
+#: command, or whose process ended; coopmanip.ros2).
+STOP_KINDS = ("controller_stop", "non_finite", "singular_configuration", "agent_timeout", "agent_lost")
+
+#: ``simulator(setup, progress) -> SimulationResult``: how a run's closed loop is simulated
+#: (default: :func:`coopmanip.sim.runner.simulate`, the agents in this process).
+Simulator = Callable[[RunSetup, "Callable[[float], None] | None"], SimulationResult]
 
 
 @dataclass(frozen=True)
@@ -98,8 +103,12 @@ def _build_and_check(scn: Scenario, text: str, check: bool, folder: Path | None 
     return _CheckedSetup(rs, rep, warnings)
 
 
-def _simulate(scn: Scenario, rs: RunSetup, text: str, progress: Callable[[float], None] | None) -> SimulationResult:
+def _simulate(
+    scn: Scenario, rs: RunSetup, text: str, progress: Callable[[float], None] | None, simulator: Simulator | None
+) -> SimulationResult:
     log.info("simulating %s for %g s", scn.name, scn.simulation.duration)
+    if simulator is not None:
+        return simulator(rs, progress)
     return simulate(
         rs.plant,
         rs.controllers,
@@ -156,6 +165,7 @@ def run(
     check: bool = True,
     view3d: bool = False,
     folder: str | Path | None = None,
+    simulator: Simulator | None = None,
 ) -> RunOutcome:
     """Run ``scenario`` (a :class:`Scenario`, a built-in name or a TOML path) into ``out``.
 
@@ -172,7 +182,10 @@ def run(
     set-up already, e.g. ``compare`` on its second engine). ``view3d``: also write
     ``view3d.html``, the offline playable 3-D view (:mod:`coopmanip.viz.view3d`).
     ``folder``: where a user's law (``controller.factory``) is looked up first (default: the
-    scenario file's folder when ``scenario`` is a path).
+    scenario file's folder when ``scenario`` is a path). ``simulator``: how the closed loop is
+    simulated once built and checked (default :func:`~coopmanip.sim.runner.simulate`; the ROS 2
+    transport passes its plant node's, :mod:`coopmanip.ros2.plant`): the results and metrics are
+    written by this same pipeline whichever simulated them.
     """
     if isinstance(scenario, str):
         folder = scenario_folder(scenario) if folder is None else folder
@@ -183,7 +196,7 @@ def run(
     _log_stale_staging(staging.stale, overwrite)
     try:
         checked = _build_and_check(scn, text, check, Path(folder) if folder is not None else None)
-        res = _simulate(scn, checked.setup, text, progress)
+        res = _simulate(scn, checked.setup, text, progress, simulator)
         res.save(staging.path / "results.h5")
         metrics = _write_metrics(staging.path, res, scn, checked.report)
         _draw_run(staging.path, res, scn, checked.setup, figures, view3d)

@@ -35,8 +35,9 @@ def _words(name: str) -> list[str]:
     return words
 
 
-def _context(w, ctx, table, control_period: float, t_end: float) -> None:
-    """The agent context's fields, the grid and the desired table (when the law has one)."""
+def _context(w, ctx, table, control_period: float, t_end: float, grid: tuple[float, int] | None) -> None:
+    """The agent context's fields, the grid (with the run's ``(dt, control_every)`` when given)
+    and the desired table (when the law has one)."""
     arm = ctx.arm
     w.scalar("agent", int(ctx.index))
     w.text("arm_name", *_words(arm.name))
@@ -50,6 +51,9 @@ def _context(w, ctx, table, control_period: float, t_end: float) -> None:
     w.array("gravity_W", ctx.gravity_W)
     w.scalar("control_period", float(control_period))
     w.scalar("t_end", float(t_end))
+    if grid is not None:
+        w.scalar("dt", float(grid[0]))
+        w.scalar("control_every", int(grid[1]))
     if table is not None:
         T, n = float(table.period), len(table)
         w.scalar("desired_t0", float(table.t0))
@@ -84,7 +88,15 @@ def _param(w, name: str, kind: str, value) -> None:
         w.array(name, a, (1, a.size) if a.size else (0, 0))
 
 
-def export_agent_bundle(controller, directory, control_period: float, t_end: float, t0: float = 0.0) -> Path:
+def export_agent_bundle(
+    controller,
+    directory,
+    control_period: float,
+    t_end: float,
+    t0: float = 0.0,
+    dt: float | None = None,
+    control_every: int | None = None,
+) -> Path:
     """Write agent ``controller``'s bundle into ``directory`` (created; files replaced).
 
     ``controller`` is a freshly built Python controller of a compiled law (its offline fields
@@ -92,9 +104,16 @@ def export_agent_bundle(controller, directory, control_period: float, t_end: flo
     the grid of the desired-trajectory table, ``t_k = t0 + k control_period <= t_end``, exactly
     as ``compile_controller(controller, control_period, t_end, t0)``: the C++ agent must be
     stepped on that grid. Anything ``compile_controller`` refuses is refused here the same way
-    (``NotImplementedError``); the parameters written are the compiled law's own. Returns the
+    (``NotImplementedError``); the parameters written are the compiled law's own. ``dt`` (s) and
+    ``control_every`` (the run's plant step and steps per control period, ``control_period =
+    control_every * dt``) are written too when given: a loop then steps control instant ``k`` at
+    ``t = (k control_every) dt``, the exact time the in-process loop uses. Returns the
     directory as a ``Path``.
     """
+    if (dt is None) != (control_every is None):
+        raise ValueError("export_agent_bundle: give both dt and control_every, or neither")
+    if dt is not None and int(control_every) * float(dt) != float(control_period):
+        raise ValueError(f"export_agent_bundle: control_every {control_every} x dt {dt!r} s is not {control_period!r} s")
     import coopmanip_core as cc
 
     law = compile_controller(controller, control_period, t_end, t0).law
@@ -104,7 +123,8 @@ def export_agent_bundle(controller, directory, control_period: float, t_end: flo
     w = cc.BundleWriter()
     w.scalar("bundle_format", cc.BUNDLE_FORMAT)
     w.text("law", schema.kind)
-    _context(w, ctx, ctx.desired, control_period, t_end)
+    grid = (float(dt), int(control_every)) if dt is not None and control_every is not None else None
+    _context(w, ctx, ctx.desired, control_period, t_end, grid)
     params = law.params
     kinds = {f.name: f.spec.kind for f in schema.compiled_fields()} | {o.name: o.kind for o in schema.offline}
     for name, kind in kinds.items():

@@ -42,7 +42,7 @@ from .convert import forcing_from_python, plant_from_python
 from .decision import decide
 from .laws import compile_controller, continuous_table
 
-__all__ = ["build_loop", "simulate_compiled"]
+__all__ = ["build_loop", "simulate_compiled", "loop_result"]
 
 _log = logging.getLogger(__name__)
 
@@ -141,11 +141,15 @@ class _SensorNoise:
 # --- the run -------------------------------------------------------------------------------
 
 
-def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbances=(), distribution=None):
+def build_loop(
+    plant, controllers, q0, v0, config: SimulationConfig, disturbances=(), distribution=None, external: bool = False
+):
     """``(loop, noise, limits)``: the ``coopmanip_core.Loop`` of a run, the provider of its
     sensor noise (``noise.provide(loop, k, n)`` before ``loop.run(n)`` from step ``k``) and the
     per-agent torque limits; refuses what the compiled loop cannot run (:class:`InputError`,
-    :func:`~coopmanip.sim.compiled.decision.decide`)."""
+    :func:`~coopmanip.sim.compiled.decision.decide`). ``external``: the agents' commands come
+    from outside the loop (``Loop.readings`` / ``set_command``; coopmanip.ros2), the laws built
+    here only give the layout of their outputs."""
     config.validate(plant)
     N = plant.n_agents
     if len(controllers) != N:
@@ -186,6 +190,7 @@ def build_loop(plant, controllers, q0, v0, config: SimulationConfig, disturbance
         continuous=config.control == "continuous",
         rtol=config.rtol,
         atol=config.atol,
+        external=external,
     )
     return loop, _SensorNoise(config, plant, failures, loop.noise_width, loop.noise_offset), limits
 
@@ -232,7 +237,7 @@ def simulate_compiled(
     wall = _time.perf_counter() - wall0
     if progress is not None and status is None:
         progress(1.0)
-    return _result(plant, loop, config, trajectory, scenario, wall, limits, controllers, status)
+    return loop_result(plant, loop, config, trajectory, scenario, wall, limits, controllers, status)
 
 
 def _event(e) -> Event:
@@ -279,7 +284,7 @@ def _in_time_order(L: dict) -> dict:
     return out
 
 
-def _result(
+def loop_result(
     plant,
     loop,
     config: SimulationConfig,
