@@ -985,7 +985,9 @@ def _add_ros2_verbs(verb) -> None:
     s.add_argument("--agent", type=int, required=True, metavar="I", help="the agent (arm) index, from 0")
     s.add_argument("-o", "--output", required=True, metavar="DIR", help="the bundle folder (model.txt, agent.txt)")
     s.add_argument("--overwrite", action="store_true", help="replace the files coopmanip wrote in DIR before")
-    s.add_argument("--duration", type=float, metavar="S", help="the desired table's duration (s; default the scenario's)")
+    s.add_argument(
+        "--duration", type=float, metavar="S", help="the desired table's duration (s; default the scenario's)"
+    )
     r = verb("ros2", None)
     sub = r.add_subparsers(dest="ros2_command", required=True, metavar="NODE")
     fmt = argparse.RawDescriptionHelpFormatter

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,7 @@ class LoadedBundle:
     directory: Path
     kind: str
     agent: int
-    law: object
+    law: Any  # a law of coopmanip_core._laws
     joints: tuple[str, ...]
     layout: tuple[tuple[str, int], ...]  # the outputs after tau
     control_period: float  # s
@@ -200,6 +201,7 @@ class _Node:
         tick = c.tick
         cmd = c.step(*r)
         if cmd is None:  # a controller stop: zero torque, then the diagnostic
+            assert c.stop is not None
             self._command(np.zeros(c.bundle.nv))
             self.diag_pub.publish(itf.stop_diagnostic(self.ns, c.stop, self.node.get_clock().now().to_msg()))
             self.done = True

@@ -200,5 +200,7 @@ def ros2_run(
     require()  # one line when the extra is missing, before anything is built
     ended: list = []
     with hold_domain(domain_id) as domain:
-        outcome = run(scenario, out, simulator=_simulator(options or PlantOptions(), domain, discovery, ended), **run_kwargs)
+        outcome = run(
+            scenario, out, simulator=_simulator(options or PlantOptions(), domain, discovery, ended), **run_kwargs
+        )
     return Ros2Run(outcome, tuple(ended), domain)

@@ -144,7 +144,9 @@ class _Exchange:
         """Agent i's node is matched: it subscribes to its joint states and publishes both topics."""
         cmd, out = self.subs[i]
         return (
-            self.states[i].get_subscription_count() > 0 and cmd.get_publisher_count() > 0 and out.get_publisher_count() > 0
+            self.states[i].get_subscription_count() > 0
+            and cmd.get_publisher_count() > 0
+            and out.get_publisher_count() > 0
         )
 
     def send(self, tick: int, t: float, readings) -> None:
@@ -238,10 +240,13 @@ def _collect(loop, ex: _Exchange, executor, tick: int, t: float, deadline: float
     return all(_answer(loop, ex, i, tick, answers[i]) for i in working)
 
 
-def _lockstep(loop, noise, ex: _Exchange, executor, cfg, opts: PlantOptions, progress) -> None:
-    """Run the external loop to its end, one control period at a time."""
+def _lockstep(loop, noise, ex: _Exchange, executor, cfg, opts: PlantOptions, progress) -> dict:
+    """Run the external loop to its end, one control period at a time; returns its timing attrs:
+    ``ros2_startup_s`` (until tick 0 was answered: discovery, the agents' first step),
+    ``ros2_ticks`` (ticks answered after it) and ``ros2_lockstep_s`` (their wall time)."""
     E, n_steps = cfg.control_every, cfg.n_steps
     start = _time.monotonic()
+    first, ticks = None, 0
     _wait_connected(ex, executor, start + opts.startup_timeout)
     while not loop.ended:
         k = loop.k
@@ -253,9 +258,19 @@ def _lockstep(loop, noise, ex: _Exchange, executor, cfg, opts: PlantOptions, pro
             deadline = (start + opts.startup_timeout) if tick == 0 else _time.monotonic() + opts.timeout
             if not _collect(loop, ex, executor, tick, t, deadline, opts):
                 break
+            if first is None:
+                first = _time.monotonic()
+            else:
+                ticks += 1
             loop.run(n)
         if progress is not None and tick % 100 == 0:
             progress(loop.k / max(n_steps, 1))
+    end = _time.monotonic()
+    return {
+        "ros2_startup_s": (first or end) - start,
+        "ros2_ticks": ticks,
+        "ros2_lockstep_s": end - (first or end),
+    }
 
 
 def simulate_plant(rs: RunSetup, progress: Callable[[float], None] | None, opts: PlantOptions) -> SimulationResult:
@@ -279,14 +294,14 @@ def simulate_plant(rs: RunSetup, progress: Callable[[float], None] | None, opts:
     )
     context = Context()
     rclpy.init(context=context, domain_id=opts.domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    status, ex = None, None
+    status, ex, timing = None, None, {}
     wall0 = _time.perf_counter()
     try:
         ex = _Exchange(rclpy, context, names, [tuple(a.model.names[1:]) for a in rs.arms])
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(ex.node)
         try:
-            _lockstep(loop, noise, ex, executor, cfg, opts, progress)
+            timing = _lockstep(loop, noise, ex, executor, cfg, opts, progress)
         except KeyboardInterrupt:
             status = "interrupted"
             log.warning("ROS 2 run interrupted at step %d of %d", loop.k, cfg.n_steps)
@@ -299,7 +314,7 @@ def simulate_plant(rs: RunSetup, progress: Callable[[float], None] | None, opts:
         progress(1.0)
     res = loop_result(plant, loop, cfg, rs.trajectory, rs.text, wall, limits, rs.controllers, status)
     res.attrs |= {"transport": "ros2", "ros2_namespaces": ",".join(names), "ros2_timeout_s": float(opts.timeout)}
-    res.attrs |= opts.extra_attrs
+    res.attrs |= timing | opts.extra_attrs
     return qualify(res, plant, cfg)
 
 

@@ -112,8 +112,10 @@ def export_agent_bundle(
     """
     if (dt is None) != (control_every is None):
         raise ValueError("export_agent_bundle: give both dt and control_every, or neither")
-    if dt is not None and int(control_every) * float(dt) != float(control_period):
-        raise ValueError(f"export_agent_bundle: control_every {control_every} x dt {dt!r} s is not {control_period!r} s")
+    if dt is not None and control_every is not None and int(control_every) * float(dt) != float(control_period):
+        raise ValueError(
+            f"export_agent_bundle: control_every {control_every} x dt {dt!r} s is not {control_period!r} s"
+        )
     import coopmanip_core as cc
 
     law = compile_controller(controller, control_period, t_end, t0).law
