@@ -990,41 +990,51 @@ def _add_ros2_verbs(verb) -> None:
     )
     r = verb("ros2", None)
     sub = r.add_subparsers(dest="ros2_command", required=True, metavar="NODE")
-    fmt = argparse.RawDescriptionHelpFormatter
-    a = sub.add_parser(
+
+    def node(name: str, func, help: str, description: str, example: str, codes: str) -> argparse.ArgumentParser:
+        s = sub.add_parser(
+            name,
+            help=help,
+            description=description,
+            epilog=f"example:\n  {example}\n\n{codes}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        s.set_defaults(func=func)
+        return s
+
+    a = node(
         "agent",
-        help="one arm's controller node, its law from a bundle",
-        description="One arm's controller as an rclpy node: NS/joint_states in, NS/effort_controller/commands out "
+        cmd_ros2_agent,
+        "one arm's controller node, its law from a bundle",
+        "One arm's controller as an rclpy node: NS/joint_states in, NS/effort_controller/commands out "
         "(the bundle's compiled law; time counted in control ticks from the first message).",
-        epilog="example:\n  coopmanip export-bundle paper-exp-adaptive --agent 0 -o b0 && coopmanip ros2 agent b0\n\n"
-        + AGENT_EXIT_CODES,
-        formatter_class=fmt,
+        "coopmanip export-bundle paper-exp-adaptive --agent 0 -o b0 && coopmanip ros2 agent b0",
+        AGENT_EXIT_CODES,
     )
     a.add_argument("bundle", metavar="BUNDLE_DIR", help="an agent bundle (coopmanip export-bundle)")
     a.add_argument("--ns", metavar="NS", help="the node's namespace (default /agent<i>, i the bundle's agent)")
-    a.set_defaults(func=cmd_ros2_agent)
-    p = sub.add_parser(
+    p = node(
         "sim",
-        help="the exact plant as a node, in lockstep with agent nodes started elsewhere",
-        description="The compiled plant as a ROS 2 node: /clock, NS/joint_states per arm; it waits for every "
+        cmd_ros2_sim,
+        "the exact plant as a node, in lockstep with agent nodes started elsewhere",
+        "The compiled plant as a ROS 2 node: /clock, NS/joint_states per arm; it waits for every "
         "agent's command each tick (reliable QoS) and writes results.h5 and metrics.json as run does "
         '(transport = "ros2"). The ROS_DOMAIN_ID of the environment.',
-        epilog="example:\n  coopmanip ros2 sim paper-exp-adaptive --out out/sim --duration 0.5\n\n" + EXIT_CODES,
-        formatter_class=fmt,
+        "coopmanip ros2 sim paper-exp-adaptive --out out/sim --duration 0.5",
+        EXIT_CODES,
     )
     _add_plant_options(p, many=False)
-    p.set_defaults(func=cmd_ros2_sim)
-    q = sub.add_parser(
+    q = node(
         "run",
-        help="the plant and one agent process per arm on a domain of their own, cleaned up on exit",
-        description="The plant node and one `coopmanip ros2 agent` process per arm (bundles exported for the "
+        cmd_ros2_run,
+        "the plant and one agent process per arm on a domain of their own, cleaned up on exit",
+        "The plant node and one `coopmanip ros2 agent` process per arm (bundles exported for the "
         "run), on a free ROS_DOMAIN_ID with discovery on localhost; every child is ended on exit, error, Ctrl-C "
         "or SIGTERM. The same results.h5 as `coopmanip run` (docs/ros2.md).",
-        epilog="example:\n  coopmanip ros2 run paper-exp-adaptive --out out/ros2 --duration 0.5\n\n" + EXIT_CODES,
-        formatter_class=fmt,
+        "coopmanip ros2 run paper-exp-adaptive --out out/ros2 --duration 0.5",
+        EXIT_CODES,
     )
     _add_plant_options(q, many=True)
-    q.set_defaults(func=cmd_ros2_run)
 
 
 def build_parser() -> argparse.ArgumentParser:

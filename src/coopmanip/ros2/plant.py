@@ -65,12 +65,14 @@ class PlantOptions:
 
 
 def _refusal(rs: RunSetup) -> str | None:
+    """Why the plant node cannot run ``rs``: what an agent bundle cannot hold (continuous-time
+    control, a law without a compiled twin), or a run on the Python implementation."""
+    from ..app.bundles import bundle_refusal
+
+    why = bundle_refusal(rs)
+    if why:
+        return why
     cfg = rs.config
-    if cfg.control == "continuous":
-        return (
-            'simulation.control = "continuous": ROS 2 agents answer on a control grid; '
-            'give control = "sampled" and a control_rate'
-        )
     if cfg.implementation != "compiled":
         return (
             f"the ROS 2 plant is the compiled loop, and this run would use the Python implementation "
