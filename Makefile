@@ -55,7 +55,6 @@ $(CORE_STAMP): $(STAMP) $(CORE_SOURCES)
 
 core: $(CORE_STAMP)
 
-
 # System packages (scripts/install-system-deps.sh; installs only what is missing, needs root for
 # that). The main job's: the compiler tool-chain for core/. The tests' add headless Chromium
 # (report and 3-D view tests) and Mesa EGL (offscreen MuJoCo rendering tests).
