@@ -7,7 +7,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce demo test system-deps system-deps-test clean core
+.PHONY: reproduce demo test system-deps system-deps-test clean core ros2
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,7 +64,17 @@ system-deps:
 system-deps-test:
 	bash scripts/install-system-deps.sh test
 
-test: system-deps-test $(STAMP) $(CORE_STAMP)
+# The tests also need the ROS 2 extra (rclpy and its messages from PyPI, ~260 MB: the ros2
+# verbs' tests run in CI); `make reproduce` does not install it.
+ROS2_STAMP := $(VENV)/.ros2-installed
+
+$(ROS2_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,ros2]'
+	touch $(ROS2_STAMP)
+
+ros2: $(ROS2_STAMP)
+
+test: system-deps-test $(STAMP) $(CORE_STAMP) $(ROS2_STAMP)
 	$(PY) -m pytest -q -n 2 --durations=15
 
 clean:
